@@ -1,0 +1,1 @@
+"""scenes stage of the scl pipeline."""

@@ -1,0 +1,200 @@
+"""A headless PyBullet world holding one scene: spawn, step, read poses, settle.
+
+No global client: every ``World`` owns its own physics client id, so several worlds can live in
+one process (and one per worker process). The table is the plane z = 0 (CONTRACT.md §1).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+
+from scl.core.geometry import Pose
+from scl.core.scene import ObjectSpec, SceneSpec
+from scl.objects.assets import urdf_path
+from scl.objects.catalog import get_class
+
+GRAVITY_M_S2 = -9.81
+TIME_STEP_S = 1.0 / 240.0
+LATERAL_FRICTION = 0.5
+RESTITUTION = 0.0
+TABLE_HALF_SIZE_M = 1.0
+
+
+@dataclass(frozen=True)
+class SpawnedObject:
+    """A scene object living in the world: its body id and the offset of its centre of mass."""
+
+    object_id: int
+    shape: str
+    body_id: int
+    T_object_com: np.ndarray  # 4×4: centre-of-mass (PyBullet base) frame in the object frame
+
+
+class World:
+    """One PyBullet physics client with a table and the objects of one scene.
+
+    Args:
+        gui: open the PyBullet GUI instead of a headless DIRECT client.
+    """
+
+    def __init__(self, gui: bool = False) -> None:
+        self.client_id = p.connect(p.GUI if gui else p.DIRECT)
+        if self.client_id < 0:
+            raise RuntimeError("could not start a PyBullet client")
+        self.time_step_s = TIME_STEP_S
+        self.objects: dict[int, SpawnedObject] = {}
+        self.sim_time_s = 0.0
+        self._reset_physics()
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def _reset_physics(self) -> None:
+        cid = self.client_id
+        p.resetSimulation(physicsClientId=cid)
+        p.setGravity(0, 0, GRAVITY_M_S2, physicsClientId=cid)
+        p.setTimeStep(self.time_step_s, physicsClientId=cid)
+        p.setPhysicsEngineParameter(deterministicOverlappingPairs=1, physicsClientId=cid)
+        plane = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid)
+        visual = p.createVisualShape(
+            p.GEOM_BOX,
+            halfExtents=[TABLE_HALF_SIZE_M, TABLE_HALF_SIZE_M, 0.001],
+            visualFramePosition=[0, 0, -0.001],
+            rgbaColor=[0.78, 0.74, 0.68, 1.0],
+            physicsClientId=cid,
+        )
+        self.table_id = p.createMultiBody(0, plane, visual, physicsClientId=cid)
+        p.changeDynamics(
+            self.table_id, -1, lateralFriction=LATERAL_FRICTION, restitution=RESTITUTION,
+            physicsClientId=cid,
+        )
+        self.objects = {}
+        self.sim_time_s = 0.0
+
+    def reset(self) -> None:
+        """Remove everything and start again with an empty table."""
+        self._reset_physics()
+
+    def close(self) -> None:
+        if self.client_id >= 0:
+            p.disconnect(physicsClientId=self.client_id)
+            self.client_id = -1
+
+    def __enter__(self) -> World:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- objects ---------------------------------------------------------------------------
+    def spawn_object(self, spec: ObjectSpec) -> SpawnedObject:
+        """Load one catalog object at its object-frame pose, with the contract's dynamics."""
+        cid = self.client_id
+        if spec.id in self.objects:
+            raise ValueError(f"object id {spec.id} already spawned")
+        body = p.loadURDF(
+            str(urdf_path(spec.shape)),
+            basePosition=spec.pose.position,
+            baseOrientation=spec.pose.orientation,
+            physicsClientId=cid,
+        )
+        info = p.getDynamicsInfo(body, -1, physicsClientId=cid)
+        T_object_com = Pose.from_arrays(info[3], info[4]).as_matrix()
+        obj = SpawnedObject(spec.id, spec.shape, body, T_object_com)
+        self.objects[spec.id] = obj
+        # Zero margin: PyBullet pads cylinders by 1 mm otherwise (mesh hulls are pre-shrunk).
+        dynamics = {
+            "lateralFriction": LATERAL_FRICTION,
+            "restitution": RESTITUTION,
+            "collisionMargin": 0.0,
+        }
+        if spec.mass_kg is not None:
+            cls = get_class(spec.shape)
+            inertia = np.linalg.eigvalsh(cls.inertia_kg_m2(spec.mass_kg))
+            dynamics.update(mass=spec.mass_kg, localInertiaDiagonal=list(inertia))
+        p.changeDynamics(body, -1, physicsClientId=cid, **dynamics)
+        self.set_pose(spec.id, spec.pose)
+        return obj
+
+    def spawn_scene(self, scene: SceneSpec) -> dict[int, int]:
+        """Spawn every object of ``scene``; returns object id → body id."""
+        for spec in scene.objects:
+            self.spawn_object(spec)
+        return self.body_to_object_inverse()
+
+    def body_to_object_inverse(self) -> dict[int, int]:
+        return {oid: o.body_id for oid, o in self.objects.items()}
+
+    def body_to_object(self) -> dict[int, int]:
+        """Body id → scene object id (what cameras need to label pixels)."""
+        return {o.body_id: oid for oid, o in self.objects.items()}
+
+    def object_classes(self) -> dict[int, int]:
+        """Scene object id → catalog class index."""
+        return {oid: get_class(o.shape).index for oid, o in self.objects.items()}
+
+    def set_pose(self, object_id: int, pose: Pose) -> None:
+        """Place an object's frame at ``pose`` with zero velocity (set-up only, never mid-task)."""
+        obj = self.objects[object_id]
+        T_world_com = pose.as_matrix() @ obj.T_object_com
+        com = Pose.from_matrix(T_world_com)
+        cid = self.client_id
+        p.resetBasePositionAndOrientation(obj.body_id, com.position, com.orientation, physicsClientId=cid)
+        p.resetBaseVelocity(obj.body_id, [0, 0, 0], [0, 0, 0], physicsClientId=cid)
+
+    def pose(self, object_id: int) -> Pose:
+        """Current pose of an object's frame (CONTRACT.md §1), from its centre-of-mass frame."""
+        obj = self.objects[object_id]
+        pos, orn = p.getBasePositionAndOrientation(obj.body_id, physicsClientId=self.client_id)
+        T_world_com = Pose.from_arrays(pos, orn).as_matrix()
+        return Pose.from_matrix(T_world_com @ np.linalg.inv(obj.T_object_com))
+
+    def poses(self) -> dict[int, Pose]:
+        return {oid: self.pose(oid) for oid in self.objects}
+
+    def speeds(self) -> dict[int, tuple[float, float]]:
+        """Object id → (linear speed m/s, angular speed rad/s)."""
+        out = {}
+        for oid, obj in self.objects.items():
+            v, w = p.getBaseVelocity(obj.body_id, physicsClientId=self.client_id)
+            out[oid] = (float(np.linalg.norm(v)), float(np.linalg.norm(w)))
+        return out
+
+    # -- time ------------------------------------------------------------------------------
+    def step(self, count: int = 1) -> None:
+        for _ in range(count):
+            p.stepSimulation(physicsClientId=self.client_id)
+        self.sim_time_s += count * self.time_step_s
+
+    def scene(self, base: SceneSpec) -> SceneSpec:
+        """``base`` with every spawned object's pose replaced by its current pose."""
+        return base.with_poses(self.poses())
+
+
+@contextmanager
+def world_with(scene: SceneSpec, gui: bool = False) -> Iterator[World]:
+    """A world holding ``scene``, closed on exit."""
+    world = World(gui=gui)
+    try:
+        world.spawn_scene(scene)
+        yield world
+    finally:
+        world.close()
+
+
+def poses_close(
+    a: Mapping[int, Pose], b: Mapping[int, Pose], position_tol_m: float, orientation_tol: float
+) -> bool:
+    """Whether every object moved at most the given position / orientation distance."""
+    from scl.core.geometry import quat_distance
+
+    for oid, pa in a.items():
+        pb = b[oid]
+        if np.linalg.norm(pa.position_array - pb.position_array) > position_tol_m:
+            return False
+        if quat_distance(pa.orientation_array, pb.orientation_array) > orientation_tol:
+            return False
+    return True
