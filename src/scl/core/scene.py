@@ -101,9 +101,7 @@ def _vector(value: Any, length: int, source: str, where: str) -> list[float]:
     return [_number(v, source, f"{where}[{k}]") for k, v in enumerate(value)]
 
 
-def _check_acyclic(
-    ids: Sequence[int], deps: Sequence[tuple[int, int]], source: str
-) -> None:
+def _check_acyclic(ids: Sequence[int], deps: Sequence[tuple[int, int]], source: str) -> None:
     supports: dict[int, list[int]] = {i: [] for i in ids}
     for a, b in deps:
         supports[a].append(b)

@@ -14,7 +14,6 @@ import numpy as np
 import trimesh
 from scipy.spatial import HalfspaceIntersection
 
-
 from scl.objects.catalog import CATALOG, ObjectClass
 
 ASSET_DIR = Path(__file__).with_name("assets")
@@ -70,7 +69,9 @@ def urdf_text(cls: ObjectClass) -> str:
     if geo.primitive and geo.primitive[0] == "box":
         collisions = [f'<box size="{_fmt(geo.primitive[1])}"/>']
     elif geo.primitive and geo.primitive[0] == "cylinder":
-        collisions = [f'<cylinder radius="{geo.primitive[1]:.9g}" length="{geo.primitive[2]:.9g}"/>']
+        collisions = [
+            f'<cylinder radius="{geo.primitive[1]:.9g}" length="{geo.primitive[2]:.9g}"/>'
+        ]
     else:
         collisions = [
             f'<mesh filename="{cls.name}_col_{k}.obj"/>' for k in range(len(geo.convex_pieces))

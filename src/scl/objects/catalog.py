@@ -74,8 +74,8 @@ class RestedGeometry:
 
     ``bottom_offset_m``: height of the object-frame origin above the surface it rests on;
     ``top_offset_m``: height of its highest point above the origin; ``extent_m``: x, y, z sizes;
-    ``top_face_points``/``bottom_face_points``: (M, 3) area-uniform samples of the horizontal top and
-    bottom faces (empty when the face is not flat); ``top_area_m2``/``bottom_area_m2``.
+    ``top_face_points``/``bottom_face_points``: (M, 3) area-uniform samples of the horizontal
+    top and bottom faces (empty when the face is not flat); ``top_area_m2``/``bottom_area_m2``.
     """
 
     bottom_offset_m: float

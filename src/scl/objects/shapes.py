@@ -8,6 +8,7 @@ notch is represented by convex parts rather than by its (notch-filling) hull.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -127,7 +128,7 @@ def ccuboid_geometry() -> ShapeGeometry:
     upper = np.column_stack([hx + r * np.cos(coarse), r * np.sin(coarse)])
     upper[np.abs(upper) < 1e-12] = 0.0
     pieces_xz = []
-    for (xa, za), (xb, zb) in zip(upper[:-1], upper[1:], strict=True):
+    for (xa, za), (xb, zb) in itertools.pairwise(upper):
         top = np.array([[xb, zb], [xa, za], [xa, hz], [-hx, hz], [-hx, zb]])
         pieces_xz += [top, top * np.array([1.0, -1.0])]
     return ShapeGeometry(mesh, tuple(_prism_pieces(pieces_xz, 0.03)))

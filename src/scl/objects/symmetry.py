@@ -55,7 +55,9 @@ def _cube_group() -> NDArray[np.float64]:
 def _square_prism_group() -> NDArray[np.float64]:
     """Dihedral group of order 8: quarter turns about z, and half turns about x, y, diagonals."""
     qs = [quat_from_axis_angle([0, 0, 1], k * np.pi / 2) for k in range(4)]
-    qs += [quat_from_axis_angle(axis, np.pi) for axis in ([1, 0, 0], [0, 1, 0], [1, 1, 0], [1, -1, 0])]
+    qs += [
+        quat_from_axis_angle(axis, np.pi) for axis in ([1, 0, 0], [0, 1, 0], [1, 1, 0], [1, -1, 0])
+    ]
     return np.asarray(qs)
 
 

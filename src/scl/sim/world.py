@@ -68,7 +68,10 @@ class World:
         )
         self.table_id = p.createMultiBody(0, plane, visual, physicsClientId=cid)
         p.changeDynamics(
-            self.table_id, -1, lateralFriction=LATERAL_FRICTION, restitution=RESTITUTION,
+            self.table_id,
+            -1,
+            lateralFriction=LATERAL_FRICTION,
+            restitution=RESTITUTION,
             physicsClientId=cid,
         )
         self.objects = {}
@@ -142,7 +145,9 @@ class World:
         T_world_com = pose.as_matrix() @ obj.T_object_com
         com = Pose.from_matrix(T_world_com)
         cid = self.client_id
-        p.resetBasePositionAndOrientation(obj.body_id, com.position, com.orientation, physicsClientId=cid)
+        p.resetBasePositionAndOrientation(
+            obj.body_id, com.position, com.orientation, physicsClientId=cid
+        )
         p.resetBaseVelocity(obj.body_id, [0, 0, 0], [0, 0, 0], physicsClientId=cid)
 
     def pose(self, object_id: int) -> Pose:
