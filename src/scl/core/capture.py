@@ -265,7 +265,7 @@ def _read_depth_npy(path: Path) -> NDArray[np.float32]:
         warnings.warn(
             f"{path}: {int(missing.sum())} NaN/inf depth values treated as no reading (0)",
             UserWarning,
-            stacklevel=4,
+            stacklevel=5,  # _read_depth_npy < _read_frame < genexpr < read_capture < caller
         )
         depth[missing] = 0.0
     return depth
