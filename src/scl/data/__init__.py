@@ -1,1 +1,2 @@
-"""data stage of the scl pipeline."""
+"""Datasets on disk: generated scenes, ground truth and observations, written in parallel,
+resumable, validated on read."""

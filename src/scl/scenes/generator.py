@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from scl.core.geometry import Pose
+from scl.core.errors import SclError
 from scl.core.scene import ObjectSpec, SceneSpec
 from scl.objects.catalog import CATALOG, ObjectClass, RestingOrientation, Role
 from scl.scenes.placement import (
@@ -78,7 +79,7 @@ class GeneratorConfig:
     drop_gap_m: float = 0.0005
     level0_tries: int = 100
     max_attempts: int = 200
-    settle_s: float = 0.5
+    settle_s: float = 0.25
     hold_s: float = 1.0
 
     def __post_init__(self) -> None:
@@ -106,7 +107,7 @@ class GenerationResult:
     stability_max_motion_m: float = 0.0
 
 
-class GenerationError(RuntimeError):
+class GenerationError(SclError, RuntimeError):
     """No stable scene was found within ``max_attempts``."""
 
 

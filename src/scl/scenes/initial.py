@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from scl.core.errors import SclError
 from scl.core.scene import ObjectSpec, SceneSpec
 from scl.objects.catalog import get_class
 from scl.scenes.placement import CollisionWorld, Placement, rested_pose
@@ -45,7 +46,7 @@ class LayoutConfig:
     max_passes: int = 6
 
 
-class LayoutError(RuntimeError):
+class LayoutError(SclError, RuntimeError):
     """The objects could not be laid out stably."""
 
 
@@ -85,7 +86,7 @@ def generate_initial_layout(
             draft = SceneSpec(objects)
             world.reset()
             world.spawn_scene(draft)
-            report = check_stability(world, settle_s=0.5, hold_s=0.5)
+            report = check_stability(world, settle_s=0.25, hold_s=0.5)
             if not report.stable:
                 continue
             final = world.poses()

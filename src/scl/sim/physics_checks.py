@@ -49,38 +49,45 @@ def _max_motion(a: dict[int, Pose], b: dict[int, Pose]) -> tuple[float, float]:
 
 def check_stability(
     world: World,
-    settle_s: float = 0.5,
+    settle_s: float = 0.25,
     hold_s: float = 1.0,
-    checks: int = 5,
+    check_every_s: float = 0.1,
     position_tol_m: float = STABLE_POSITION_TOL_M,
     orientation_tol: float = STABLE_ORIENTATION_TOL,
 ) -> StabilityReport:
     """Settle the world's objects from their current (spawned) poses and test that they stay.
 
     Stable ⇔ after ``settle_s`` no object is further than the tolerances from its spawned pose,
-    and at each of ``checks`` instants over a further ``hold_s`` it is still within the
-    tolerances of both its spawned and its settled pose.
+    and over a further ``hold_s`` (checked every ``check_every_s``) it stays within them of both
+    its spawned and its settled pose. The check is also applied while settling, so a toppling
+    scene is rejected as soon as an object has moved too far (blocks dropped 0.5 mm do not move
+    2 mm and come back).
     """
     spawned = world.poses()
-    world.step(round(settle_s / world.time_step_s))
-    settled = world.poses()
-    sp, sq = _max_motion(spawned, settled)
-    hp = hq = 0.0
-    reason = ""
-    if sp > position_tol_m or sq > orientation_tol:
-        reason = f"settling moved an object {sp * 1000:.1f} mm / {sq:.3f}"
-    else:
-        per_check = max(1, round(hold_s / world.time_step_s / checks))
-        for _ in range(checks):
-            world.step(per_check)
-            now = world.poses()
-            hp1, hq1 = _max_motion(settled, now)
-            sp1, sq1 = _max_motion(spawned, now)
-            hp, hq = max(hp, hp1), max(hq, hq1)
-            if max(hp1, sp1) > position_tol_m or max(hq1, sq1) > orientation_tol:
-                reason = f"object drifted {max(hp1, sp1) * 1000:.1f} mm / {max(hq1, sq1):.3f}"
-                break
-    return StabilityReport(not reason, settled, sp, sq, hp, hq, reason)
+    per_check = max(1, round(check_every_s / world.time_step_s))
+    settle_steps = round(settle_s / world.time_step_s)
+    hold_steps = round(hold_s / world.time_step_s)
+    settled: dict[int, Pose] | None = None
+    sp = sq = hp = hq = 0.0
+    done = 0
+    while done < settle_steps + hold_steps:
+        n = min(per_check, (settle_steps if settled is None else settle_steps + hold_steps) - done)
+        world.step(n)
+        done += n
+        now = world.poses()
+        p_sp, q_sp = _max_motion(spawned, now)
+        sp, sq = max(sp, p_sp), max(sq, q_sp)
+        if settled is not None:
+            p_h, q_h = _max_motion(settled, now)
+            hp, hq = max(hp, p_h), max(hq, q_h)
+        if max(p_sp, hp) > position_tol_m or max(q_sp, hq) > orientation_tol:
+            phase = "settling" if settled is None else "holding"
+            reason = f"{phase}: an object moved {max(p_sp, hp) * 1000:.1f} mm / {max(q_sp, hq):.3f}"
+            return StabilityReport(False, now, sp, sq, hp, hq, reason)
+        if settled is None and done >= settle_steps:
+            settled = now
+    assert settled is not None
+    return StabilityReport(True, settled, sp, sq, hp, hq)
 
 
 def support_graph(world: World, window_steps: int = 12) -> list[tuple[int, int]]:

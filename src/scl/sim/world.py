@@ -33,6 +33,7 @@ class SpawnedObject:
     shape: str
     body_id: int
     T_object_com: np.ndarray  # 4×4: centre-of-mass (PyBullet base) frame in the object frame
+    T_com_object: np.ndarray  # its inverse
 
 
 class World:
@@ -106,7 +107,7 @@ class World:
         )
         info = p.getDynamicsInfo(body, -1, physicsClientId=cid)
         T_object_com = Pose.from_arrays(info[3], info[4]).as_matrix()
-        obj = SpawnedObject(spec.id, spec.shape, body, T_object_com)
+        obj = SpawnedObject(spec.id, spec.shape, body, T_object_com, np.linalg.inv(T_object_com))
         self.objects[spec.id] = obj
         # Zero margin: PyBullet pads cylinders by 1 mm otherwise (mesh hulls are pre-shrunk).
         dynamics = {
@@ -155,7 +156,7 @@ class World:
         obj = self.objects[object_id]
         pos, orn = p.getBasePositionAndOrientation(obj.body_id, physicsClientId=self.client_id)
         T_world_com = Pose.from_arrays(pos, orn).as_matrix()
-        return Pose.from_matrix(T_world_com @ np.linalg.inv(obj.T_object_com))
+        return Pose.from_matrix(T_world_com @ obj.T_com_object)
 
     def poses(self) -> dict[int, Pose]:
         return {oid: self.pose(oid) for oid in self.objects}

@@ -1,0 +1,125 @@
+"""The ``scl`` command line (CONTRACT.md §6): parse, call one library function, print.
+
+Usage:
+    scl generate --num-scenes 100 --seed 0 --out data/train [--objects 8-10] [--levels 3-3]
+                 [--workers 2] [--split train|val|test] [--no-initial] [--no-observations]
+    scl demo [--out scl-demo] [--seed 0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from scl.core.errors import SclError
+
+
+def parse_range(text: str) -> tuple[int, int]:
+    """``"8-10"`` → (8, 10); ``"3"`` → (3, 3). Raises ``argparse.ArgumentTypeError``."""
+    parts = text.split("-")
+    try:
+        values = [int(p) for p in parts]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected A-B with integers, got {text!r}") from None
+    if len(values) == 1:
+        values = values * 2
+    if len(values) != 2:
+        raise argparse.ArgumentTypeError(f"expected A-B, got {text!r}")
+    lo, hi = values
+    if lo < 1 or hi < lo:
+        raise argparse.ArgumentTypeError(f"range {text!r} must satisfy 1 <= A <= B")
+    return lo, hi
+
+
+def positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (``scl <cmd>: error: …``) and exit code 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _cmd_generate(args: argparse.Namespace) -> int:
+    from scl.data.generate import DatasetSettings, generate_dataset
+
+    settings = DatasetSettings(
+        num_scenes=args.num_scenes,
+        seed=args.seed,
+        split=args.split,
+        objects=args.objects,
+        levels=args.levels,
+        observations=not args.no_observations,
+        initial=not args.no_initial,
+        resolution=args.resolution,
+    )
+    summary = generate_dataset(
+        Path(args.out), settings, workers=args.workers, progress=not args.quiet
+    )
+    print(
+        f"{summary.out}: {summary.generated} generated, {summary.skipped_complete} already "
+        f"complete, {summary.attempts} attempts ({sum(summary.rejections.values())} rejected: "
+        f"{summary.rejections}), {summary.wall_s:.1f} s, {summary.scenes_per_s:.2f} scenes/s "
+        f"with {summary.workers} worker(s)"
+    )
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from scl.demo import run_demo
+
+    run_demo(Path(args.out), seed=args.seed)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="scl", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    gen = sub.add_parser("generate", help="generate a dataset of stable multi-level structures")
+    gen.add_argument("--num-scenes", type=positive_int, required=True)
+    gen.add_argument("--seed", type=int, required=True)
+    gen.add_argument("--out", required=True, help="dataset folder (created; resumable)")
+    gen.add_argument("--objects", type=parse_range, default=(8, 10), help="A-B objects per scene")
+    gen.add_argument("--levels", type=parse_range, default=(3, 3), help="A-B levels per scene")
+    gen.add_argument("--workers", type=positive_int, default=1, help="worker processes")
+    gen.add_argument("--split", choices=("train", "val", "test"), default="train",
+                     help="seed stream (streams of one seed never overlap)")
+    gen.add_argument("--resolution", type=positive_int, default=512, help="camera pixels")
+    gen.add_argument("--no-initial", action="store_true", help="skip initial layouts")
+    gen.add_argument("--no-observations", action="store_true", help="skip camera renders")
+    gen.add_argument("--quiet", action="store_true", help="no progress bar")
+    gen.set_defaults(func=_cmd_generate)
+
+    demo = sub.add_parser("demo", help="generate a scene and run the pipeline; write a report")
+    demo.add_argument("--out", default="scl-demo", help="report folder")
+    demo.add_argument("--seed", type=int, default=0)
+    demo.set_defaults(func=_cmd_demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except SclError as exc:
+        print(f"scl {args.command}: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"scl {args.command}: interrupted (rerun the same command to resume)", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,278 @@
+"""Parallel, resumable dataset generation (``scl generate``).
+
+The parent process owns the manifest and the progress bar; each worker process owns one
+``StructureGenerator`` (one PyBullet client) and writes its indices itself, atomically. A killed
+run is resumed by running the same command again: complete indices are verified and skipped,
+partial files are discarded and redone, and because every index has its own seed the result is
+the same as an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import time
+from collections import Counter
+from collections.abc import Iterable, Iterator
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import scl
+from scl.core.errors import DatasetError
+from scl.data.seeds import scene_seed
+from scl.data.storage import DATASET_FORMAT, DatasetPaths, SceneRecord, is_complete, write_record
+from scl.scenes.generator import GeneratorConfig, StructureGenerator
+from scl.scenes.initial import LayoutConfig, generate_initial_layout
+
+
+@dataclass(frozen=True)
+class DatasetSettings:
+    """Everything that determines a dataset's content (stored in its manifest).
+
+    A resumed run must use the same settings; ``num_scenes`` may grow (indices are independent).
+    """
+
+    num_scenes: int
+    seed: int
+    split: str = "train"
+    objects: tuple[int, int] = (8, 10)
+    levels: tuple[int, int] = (3, 3)
+    observations: bool = True
+    initial: bool = True
+    resolution: int = 512
+
+    def content_key(self) -> dict[str, Any]:
+        d = asdict(self)
+        d.pop("num_scenes")
+        d["objects"] = list(self.objects)
+        d["levels"] = list(self.levels)
+        return d
+
+
+def _validate(settings: DatasetSettings, workers: int) -> None:
+    if settings.num_scenes < 1:
+        raise DatasetError(f"--num-scenes must be >= 1, got {settings.num_scenes}")
+    if workers < 1:
+        raise DatasetError(f"--workers must be >= 1, got {workers}")
+    if settings.resolution < 16:
+        raise DatasetError(f"--resolution must be >= 16, got {settings.resolution}")
+    try:
+        GeneratorConfig(objects=settings.objects, levels=settings.levels)
+    except ValueError as exc:
+        raise DatasetError(str(exc)) from None
+
+
+def _prepare_folder(out: Path, settings: DatasetSettings) -> DatasetPaths:
+    paths = DatasetPaths(out)
+    try:
+        paths.make_dirs()
+        probe = out / ".write-test"
+        probe.write_text("ok")
+        probe.unlink()
+    except OSError as exc:
+        raise DatasetError(f"{out}: cannot write there ({exc.strerror or exc})") from None
+    if paths.manifest.exists():
+        try:
+            manifest = json.loads(paths.manifest.read_text(encoding="utf-8"))
+            stored = manifest["settings"]
+        except (OSError, ValueError, KeyError, TypeError):
+            raise DatasetError(f"{paths.manifest}: unreadable manifest; use another --out") from None
+        if manifest.get("format") != DATASET_FORMAT:
+            raise DatasetError(f"{paths.manifest}: not a {DATASET_FORMAT} dataset")
+        want = settings.content_key()
+        have = {k: v for k, v in stored.items() if k != "num_scenes"}
+        if have != want:
+            diff = sorted(k for k in want if have.get(k) != want[k])
+            raise DatasetError(
+                f"{out}: holds a dataset with different settings ({', '.join(diff)}); "
+                "use another --out or the same settings"
+            )
+    for tmp in out.glob("*/*.tmp"):
+        tmp.unlink()
+    return paths
+
+
+# -- worker side ----------------------------------------------------------------------------
+_WORKER: dict[str, Any] = {}
+
+
+def _worker_init(settings: DatasetSettings, out: str) -> None:
+    # One generator (one PyBullet client) per worker process, kept for its lifetime.
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    _WORKER["settings"] = settings
+    _WORKER["paths"] = DatasetPaths(Path(out))
+    _WORKER["generator"] = StructureGenerator(
+        GeneratorConfig(objects=settings.objects, levels=settings.levels)
+    )
+
+
+def produce_record(
+    generator: StructureGenerator, settings: DatasetSettings, index: int
+) -> SceneRecord:
+    """Generate index ``index`` of a dataset: structure, layout and observations."""
+    from scl.sim.camera import default_rig, render_observation
+
+    t0 = time.perf_counter()
+    seed = scene_seed(settings.seed, settings.split, index, "structure")
+    result = generator.generate(seed)
+    target = result.scene
+    t_gen = time.perf_counter()
+    world = generator.world
+    target_obs = initial_obs = initial = None
+    if settings.observations:
+        world.reset()
+        world.spawn_scene(target)
+        views = default_rig(resolution=settings.resolution)
+        target_obs = render_observation(world.client_id, views, world.body_to_object())
+    t_render = time.perf_counter()
+    if settings.initial:
+        layout_seed = scene_seed(settings.seed, settings.split, index, "layout")
+        initial = generate_initial_layout(target, layout_seed, LayoutConfig(), world=world)
+        if settings.observations:
+            world.reset()
+            world.spawn_scene(initial)
+            center = tuple(initial.meta["staging_center_xy"])
+            views = default_rig(center, resolution=settings.resolution)
+            initial_obs = render_observation(world.client_id, views, world.body_to_object())
+    t_end = time.perf_counter()
+    stats = {
+        "attempts": result.attempts,
+        "rejections": result.rejections,
+        "seconds": {
+            "structure": t_gen - t0,
+            "render_target": t_render - t_gen,
+            "initial": t_end - t_render,
+            "total": t_end - t0,
+        },
+    }
+    return SceneRecord(index, target, initial, target_obs, initial_obs, stats)
+
+
+def _worker_run(index: int) -> tuple[int, dict[str, Any]]:
+    record = produce_record(_WORKER["generator"], _WORKER["settings"], index)
+    write_record(_WORKER["paths"], record)
+    return index, record.stats
+
+
+# -- parent side ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class GenerationSummary:
+    """What a ``generate_dataset`` call did."""
+
+    out: Path
+    requested: int
+    skipped_complete: int
+    generated: int
+    attempts: int
+    rejections: dict[str, int]
+    wall_s: float
+    workers: int
+
+    @property
+    def scenes_per_s(self) -> float:
+        return self.generated / self.wall_s if self.wall_s > 0 else 0.0
+
+
+def _write_manifest(
+    paths: DatasetPaths, settings: DatasetSettings, counts: dict[str, Any]
+) -> None:
+    doc = {
+        "format": DATASET_FORMAT,
+        "scl_version": scl.__version__,
+        "settings": {**settings.content_key(), "num_scenes": settings.num_scenes},
+        "seed_streams": "SeedSequence(seed, spawn_key=(split, index, purpose))",
+        "counts": counts,
+    }
+    tmp = paths.manifest.with_name("manifest.json.tmp")
+    tmp.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    tmp.replace(paths.manifest)
+
+
+def _iterate(
+    todo: list[int], settings: DatasetSettings, out: Path, workers: int
+) -> Iterator[tuple[int, dict[str, Any]]]:
+    if workers == 1:
+        _worker_init(settings, str(out))
+        try:
+            for index in todo:
+                yield _worker_run(index)
+        finally:
+            _WORKER["generator"].close()
+            _WORKER.clear()
+        return
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(workers, initializer=_worker_init, initargs=(settings, str(out))) as pool:
+        yield from pool.imap_unordered(_worker_run, todo, chunksize=1)
+
+
+def generate_dataset(
+    out: Path,
+    settings: DatasetSettings,
+    workers: int = 1,
+    progress: bool = True,
+    indices: Iterable[int] | None = None,
+) -> GenerationSummary:
+    """Generate (or resume) a dataset in ``out``; see the module docstring."""
+    _validate(settings, workers)
+    out = Path(out)
+    paths = _prepare_folder(out, settings)
+    wanted = list(range(settings.num_scenes)) if indices is None else list(indices)
+    todo = [i for i in wanted if not is_complete(paths, i)]
+    skipped = len(wanted) - len(todo)
+    _write_manifest(paths, settings, {"complete": skipped, "state": "running"})
+    rejections: Counter[str] = Counter()
+    attempts = 0
+    start = time.perf_counter()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(wanted), initial=skipped, unit="scene", desc="generate")
+    done = 0
+    try:
+        for _, stats in _iterate(todo, settings, out, workers):
+            done += 1
+            attempts += stats["attempts"]
+            rejections.update(stats["rejections"])
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    wall = time.perf_counter() - start
+    complete = sum(1 for i in range(settings.num_scenes) if paths.scene(i).exists())
+    counts = _dataset_counts(paths, settings.num_scenes)
+    counts.update(complete=complete, state="complete" if complete == settings.num_scenes else "partial")
+    _write_manifest(paths, settings, counts)
+    return GenerationSummary(
+        out, len(wanted), skipped, done, attempts, dict(rejections), wall, workers
+    )
+
+
+def _dataset_counts(paths: DatasetPaths, num_scenes: int) -> dict[str, Any]:
+    """Totals over every complete index, read back from the records (survives resumes)."""
+    import h5py
+
+    attempts = 0
+    rejections: Counter[str] = Counter()
+    objects: list[int] = []
+    for i in range(num_scenes):
+        rec = paths.record(i)
+        if not (rec.exists() and paths.scene(i).exists()):
+            continue
+        with h5py.File(rec, "r") as f:
+            stats = json.loads(str(f.attrs["stats_json"]))
+            objects.append(int(f["ground_truth/object_ids"].shape[0]))
+        attempts += stats["attempts"]
+        rejections.update(stats["rejections"])
+    return {
+        "scenes": len(objects),
+        "objects_total": int(np.sum(objects)) if objects else 0,
+        "attempts": attempts,
+        "rejected_attempts": int(sum(rejections.values())),
+        "rejections": dict(rejections),
+    }

@@ -1,0 +1,21 @@
+"""Seed streams: every (split, index, purpose) gets its own independent seed.
+
+Seeds are drawn from ``numpy.random.SeedSequence(base_seed, spawn_key=(split, index, purpose))``,
+so the train, validation and test streams of one base seed never share a scene, and neither do
+the structure, the initial layout and the render noise of a scene.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+SPLITS: dict[str, int] = {"train": 0, "val": 1, "test": 2}
+PURPOSES: dict[str, int] = {"structure": 0, "layout": 1, "noise": 2}
+
+
+def scene_seed(base_seed: int, split: str, index: int, purpose: str = "structure") -> int:
+    """A 63-bit seed for one purpose of one scene of one split."""
+    if split not in SPLITS:
+        raise ValueError(f"unknown split {split!r}; use one of {sorted(SPLITS)}")
+    seq = np.random.SeedSequence(base_seed, spawn_key=(SPLITS[split], index, PURPOSES[purpose]))
+    return int(seq.generate_state(1, np.uint64)[0] >> np.uint64(1))
