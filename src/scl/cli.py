@@ -83,7 +83,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="scl", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = _Parser(
+        prog="scl", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     gen = sub.add_parser("generate", help="generate a dataset of stable multi-level structures")
@@ -93,8 +95,12 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--objects", type=parse_range, default=(8, 10), help="A-B objects per scene")
     gen.add_argument("--levels", type=parse_range, default=(3, 3), help="A-B levels per scene")
     gen.add_argument("--workers", type=positive_int, default=1, help="worker processes")
-    gen.add_argument("--split", choices=("train", "val", "test"), default="train",
-                     help="seed stream (streams of one seed never overlap)")
+    gen.add_argument(
+        "--split",
+        choices=("train", "val", "test"),
+        default="train",
+        help="seed stream (streams of one seed never overlap)",
+    )
     gen.add_argument("--resolution", type=positive_int, default=512, help="camera pixels")
     gen.add_argument("--no-initial", action="store_true", help="skip initial layouts")
     gen.add_argument("--no-observations", action="store_true", help="skip camera renders")
@@ -117,7 +123,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"scl {args.command}: error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        print(f"scl {args.command}: interrupted (rerun the same command to resume)", file=sys.stderr)
+        print(
+            f"scl {args.command}: interrupted (rerun the same command to resume)", file=sys.stderr
+        )
         return 130
 
 

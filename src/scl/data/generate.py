@@ -80,7 +80,9 @@ def _prepare_folder(out: Path, settings: DatasetSettings) -> DatasetPaths:
             manifest = json.loads(paths.manifest.read_text(encoding="utf-8"))
             stored = manifest["settings"]
         except (OSError, ValueError, KeyError, TypeError):
-            raise DatasetError(f"{paths.manifest}: unreadable manifest; use another --out") from None
+            raise DatasetError(
+                f"{paths.manifest}: unreadable manifest; use another --out"
+            ) from None
         if manifest.get("format") != DATASET_FORMAT:
             raise DatasetError(f"{paths.manifest}: not a {DATASET_FORMAT} dataset")
         want = settings.content_key()
@@ -177,9 +179,7 @@ class GenerationSummary:
         return self.generated / self.wall_s if self.wall_s > 0 else 0.0
 
 
-def _write_manifest(
-    paths: DatasetPaths, settings: DatasetSettings, counts: dict[str, Any]
-) -> None:
+def _write_manifest(paths: DatasetPaths, settings: DatasetSettings, counts: dict[str, Any]) -> None:
     doc = {
         "format": DATASET_FORMAT,
         "scl_version": scl.__version__,
@@ -246,7 +246,9 @@ def generate_dataset(
     wall = time.perf_counter() - start
     complete = sum(1 for i in range(settings.num_scenes) if paths.scene(i).exists())
     counts = _dataset_counts(paths, settings.num_scenes)
-    counts.update(complete=complete, state="complete" if complete == settings.num_scenes else "partial")
+    counts.update(
+        complete=complete, state="complete" if complete == settings.num_scenes else "partial"
+    )
     _write_manifest(paths, settings, counts)
     return GenerationSummary(
         out, len(wanted), skipped, done, attempts, dict(rejections), wall, workers

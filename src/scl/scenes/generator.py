@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from scl.core.geometry import Pose
 from scl.core.errors import SclError
+from scl.core.geometry import Pose
 from scl.core.scene import ObjectSpec, SceneSpec
 from scl.objects.catalog import CATALOG, ObjectClass, RestingOrientation, Role
 from scl.scenes.placement import (
@@ -30,7 +30,7 @@ from scl.scenes.placement import (
     rested_pose,
     rotation_z_to,
 )
-from scl.sim.physics_checks import check_stability, support_graph, topological_levels
+from scl.sim.physics_checks import check_stability, drop, support_graph, topological_levels
 from scl.sim.world import World
 
 GENERATOR_VERSION = "scl.scenes.generator/1"
@@ -61,7 +61,10 @@ class GeneratorConfig:
             makes bridges common enough to learn from).
         aligned_stack_probability: chance that an object on a single support takes the support's
             yaw (plus a quarter turn multiple) instead of a uniformly random yaw.
-        drop_gap_m: objects are spawned this far above their support surface, then settle.
+        drop_gap_m: objects are spawned this far above their support surface, then dropped.
+        drop_s: how long placed objects may fall and come to rest before the stability test
+            (which then starts from those rest poses, as a reload of the scene file would).
+        settle_s, hold_s: the stability test's settling and holding times.
         max_attempts: attempts before giving up on a seed.
     """
 
@@ -74,11 +77,12 @@ class GeneratorConfig:
     max_support_penetration_m: float = 0.001
     bridge_margin_m: float = 0.002
     max_tilt_rad: float = math.radians(15.0)
-    pair_probability: float = 0.5
+    pair_probability: float = 0.75
     aligned_stack_probability: float = 0.5
     drop_gap_m: float = 0.0005
     level0_tries: int = 100
     max_attempts: int = 200
+    drop_s: float = 0.5
     settle_s: float = 0.25
     hold_s: float = 1.0
 
@@ -247,24 +251,31 @@ class StructureGenerator:
                 break
 
     def _level0_pose(self, rng, attempt, cls, rest, yaw, half) -> Pose | None:
+        """A level-0 pose: uniform in the bounds, or (with ``pair_probability``) face to face
+        with an existing base object, parallel to it, at a gap a 6 cm bridge can span."""
         cfg = self.config
-        height = np.array([0.0, 0.0, cfg.drop_gap_m])
-        pose = None
+        lift = np.array([0.0, 0.0, cfg.drop_gap_m])
         if attempt.placements and rng.random() < cfg.pair_probability:
-            # Next to a random existing base object, at a gap a bridge of 6 cm could span.
             anchor = attempt.placements[int(rng.integers(len(attempt.placements)))]
-            direction = float(rng.uniform(-math.pi, math.pi))
-            r_anchor = 0.5 * max(anchor.cls.rested(anchor.resting).extent_m[:2])
-            r_new = 0.5 * max(cls.rested(rest).extent_m[:2])
-            gap = float(rng.uniform(cfg.level0_clearance_m, cfg.level0_clearance_m + 0.012))
-            dist = r_anchor + r_new + gap
-            xy = anchor.pose.position_array[:2] + dist * np.array(
-                [math.cos(direction), math.sin(direction)]
-            )
-            pose = rested_pose(cls, rest, yaw, np.array([xy[0], xy[1], 0.0]) + height)
+            M = anchor.pose.rotation_matrix @ anchor.resting.R_rest.T  # = Rz(anchor yaw)
+            anchor_yaw = math.atan2(M[1, 0], M[0, 0])
+            quarter = int(rng.integers(4))
+            yaw = anchor_yaw + quarter * math.pi / 2
+            a_ext = anchor.cls.rested(anchor.resting).extent_m[:2]
+            n_ext = cls.rested(rest).extent_m[:2]
+            if quarter % 2:
+                n_ext = n_ext[::-1]
+            axis = int(rng.integers(2))
+            sign = 1.0 if rng.random() < 0.5 else -1.0
+            gap = float(rng.uniform(cfg.level0_clearance_m + 1e-3, cfg.level0_clearance_m + 7e-3))
+            along = sign * (0.5 * a_ext[axis] + 0.5 * n_ext[axis] + gap)
+            offset_local = np.zeros(2)
+            offset_local[axis] = along
+            offset_local[1 - axis] = float(rng.uniform(-0.003, 0.003))
+            xy = anchor.pose.position_array[:2] + M[:2, :2] @ offset_local
         else:
             xy = rng.uniform(-half, half, size=2)
-            pose = rested_pose(cls, rest, yaw, np.array([xy[0], xy[1], 0.0]) + height)
+        pose = rested_pose(cls, rest, yaw, np.array([xy[0], xy[1], 0.0]) + lift)
         if np.any(np.abs(pose.position_array[:2]) > half):
             return None
         return pose
@@ -355,10 +366,17 @@ class StructureGenerator:
     def _check_in_sim(self, built: _Attempt, num_levels: int, seed: int, attempt: int):
         cfg = self.config
         objects = tuple(ObjectSpec(p.object_id, p.cls.name, p.pose) for p in built.placements)
-        draft = SceneSpec(objects)
         world = self.world
         world.reset()
-        world.spawn_scene(draft)
+        world.spawn_scene(SceneSpec(objects))
+        dropped = drop(world, cfg.drop_s)
+        if not dropped.ok:
+            return "collapsed_on_drop"
+        # The stability test starts from rest at the dropped poses, exactly as a reload of the
+        # scene file would.
+        objects = tuple(ObjectSpec(o.id, o.shape, dropped.poses[o.id]) for o in objects)
+        world.reset()
+        world.spawn_scene(SceneSpec(objects))
         report = check_stability(world, settle_s=cfg.settle_s, hold_s=cfg.hold_s)
         if not report.stable:
             return "unstable"

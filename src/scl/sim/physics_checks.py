@@ -47,6 +47,49 @@ def _max_motion(a: dict[int, Pose], b: dict[int, Pose]) -> tuple[float, float]:
     return dp, dq
 
 
+DROP_POSITION_TOL_M = 0.006
+DROP_ORIENTATION_TOL = 0.05
+"""While freshly placed objects drop onto their supports (from a fraction of a millimetre, and
+re-tilting a bridge onto its true contact edges by a few degrees), none may move more than this:
+more means something slid or toppled, and the structure is rejected."""
+
+
+@dataclass(frozen=True)
+class DropReport:
+    """Outcome of ``drop``: whether the placed objects came to rest near where they were put."""
+
+    ok: bool
+    poses: dict[int, Pose]
+    max_displacement_m: float
+    max_rotation: float
+
+
+def drop(
+    world: World,
+    duration_s: float = 0.5,
+    position_tol_m: float = DROP_POSITION_TOL_M,
+    orientation_tol: float = DROP_ORIENTATION_TOL,
+) -> DropReport:
+    """Let just-placed objects fall onto their supports and come to rest (the release's "lift,
+    drop, settle"), rejecting structures in which anything slides or topples."""
+    placed = world.poses()
+    per_check = max(1, round(0.1 / world.time_step_s))
+    steps = round(duration_s / world.time_step_s)
+    dp = dq = 0.0
+    done = 0
+    now = placed
+    while done < steps:
+        n = min(per_check, steps - done)
+        world.step(n)
+        done += n
+        now = world.poses()
+        p1, q1 = _max_motion(placed, now)
+        dp, dq = max(dp, p1), max(dq, q1)
+        if dp > position_tol_m or dq > orientation_tol:
+            return DropReport(False, now, dp, dq)
+    return DropReport(True, now, dp, dq)
+
+
 def check_stability(
     world: World,
     settle_s: float = 0.25,
