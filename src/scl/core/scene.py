@@ -212,6 +212,11 @@ def scene_to_dict(scene: SceneSpec) -> dict[str, Any]:
     return doc
 
 
+def as_stored(scene: SceneSpec) -> SceneSpec:
+    """The scene exactly as it reads back from its file (numbers rounded as written)."""
+    return scene_from_dict(json.loads(scene_to_json(scene)))
+
+
 def scene_to_json(scene: SceneSpec) -> str:
     """Deterministic text of a scene file (same scene → same bytes)."""
     return json.dumps(scene_to_dict(scene), indent=1, sort_keys=False) + "\n"

@@ -20,7 +20,7 @@ import numpy as np
 
 from scl.core.errors import SclError
 from scl.core.geometry import Pose
-from scl.core.scene import ObjectSpec, SceneSpec
+from scl.core.scene import ObjectSpec, SceneSpec, as_stored
 from scl.objects.catalog import CATALOG, ObjectClass, RestingOrientation, Role
 from scl.scenes.placement import (
     FACE_NORMAL_TOL,
@@ -126,7 +126,8 @@ class _Attempt:
 
 
 def split_caps(num_objects: int, num_levels: int) -> tuple[int, ...]:
-    """Per-level caps L_i summing to ``num_objects``, in proportion K, K−1, …, 1, each ≥ 1."""
+    """Per-level caps L_i summing to ``num_objects``, about in proportion K, K−1, …, 1, each
+    ≥ 1 and non-increasing upwards (every level needs supports below it)."""
     weights = np.arange(num_levels, 0, -1, dtype=np.float64)
     raw = weights / weights.sum() * num_objects
     caps = np.maximum(np.floor(raw).astype(int), 1)
@@ -138,7 +139,7 @@ def split_caps(num_objects: int, num_levels: int) -> tuple[int, ...]:
     while caps.sum() > num_objects:
         j = int(np.argmax(caps))
         caps[j] -= 1
-    return tuple(int(c) for c in caps)
+    return tuple(sorted((int(c) for c in caps), reverse=True))
 
 
 def _choices(role: Role, classes: tuple[str, ...] | None = None):
@@ -397,8 +398,10 @@ class StructureGenerator:
             "orientations": [p.resting.name for p in built.placements],
             "bridges": sorted(a for a in ids if sum(1 for d in deps if d[0] == a) >= 2),
         }
-        scene = SceneSpec(
-            tuple(ObjectSpec(o.id, o.shape, final[o.id]) for o in objects), tuple(deps), meta
+        scene = as_stored(
+            SceneSpec(
+                tuple(ObjectSpec(o.id, o.shape, final[o.id]) for o in objects), tuple(deps), meta
+            )
         )
         motion = max(report.max_settle_displacement_m, report.max_hold_displacement_m)
         return scene, intended, motion

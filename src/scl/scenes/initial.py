@@ -1,5 +1,5 @@
 """Initial layouts: the target's objects spread on the table in a staging area beside the build
-area, in stable resting orientations, random yaw, no stacking, no overlap; settled in PyBullet.
+area, in stable resting orientations (flat face down), random yaw, no stacking, no overlap; settled in PyBullet.
 
 Object ids in the layout are a random permutation of 0 … N−1 (so nothing downstream can recover
 the correspondence from ids or spawn order, the reference release's shortcut); the true
@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from scl.core.errors import SclError
-from scl.core.scene import ObjectSpec, SceneSpec
-from scl.objects.catalog import get_class
+from scl.core.scene import ObjectSpec, SceneSpec, as_stored
+from scl.objects.catalog import FLAT_FACE_MIN_AREA_M2, RestingOrientation, get_class
 from scl.scenes.placement import CollisionWorld, Placement, rested_pose
 from scl.sim.physics_checks import check_stability
 from scl.sim.world import World
@@ -50,13 +50,19 @@ class LayoutError(SclError, RuntimeError):
     """The objects could not be laid out stably."""
 
 
-def _target_resting(meta_orientations, k: int, shape: str):
+def table_orientations(shape: str) -> list[RestingOrientation]:
+    """Resting orientations that stand still on a flat table: a flat face down, not a line
+    (a lying cylinder rolls away at the slightest disturbance)."""
     cls = get_class(shape)
+    return [r for r in cls.resting if cls.rested(r).bottom_area_m2 >= FLAT_FACE_MIN_AREA_M2]
+
+
+def _target_resting(meta_orientations, k: int, shape: str) -> RestingOrientation | None:
     if meta_orientations is not None and k < len(meta_orientations):
-        for r in cls.resting:
+        for r in table_orientations(shape):
             if r.name == meta_orientations[k]:
                 return r
-    return cls.resting[0]
+    return None
 
 
 def generate_initial_layout(
@@ -96,8 +102,8 @@ def generate_initial_layout(
                 "target_ids": [int(tid) for _, tid in by_new_id],
                 "staging_center_xy": [cx, cy],
             }
-            return SceneSpec(
-                tuple(ObjectSpec(o.id, o.shape, final[o.id]) for o in objects), (), meta
+            return as_stored(
+                SceneSpec(tuple(ObjectSpec(o.id, o.shape, final[o.id]) for o in objects), (), meta)
             )
         raise LayoutError(f"seed {seed}: no stable layout for {n} objects")
     finally:
@@ -112,10 +118,12 @@ def _try_layout(rng, target, orientations, new_ids, center, half, cfg):
     for k in order:
         obj = target.objects[int(k)]
         cls = get_class(obj.shape)
+        rest = None
         if rng.random() < cfg.same_orientation_probability:
             rest = _target_resting(orientations, int(k), obj.shape)
-        else:
-            rest = cls.resting[int(rng.integers(len(cls.resting)))]
+        if rest is None:
+            options = table_orientations(obj.shape)
+            rest = options[int(rng.integers(len(options)))]
         for _ in range(cfg.tries_per_object):
             xy = np.array(center) + rng.uniform(-1, 1, size=2) * np.array(half)
             yaw = float(rng.uniform(-math.pi, math.pi))

@@ -1,0 +1,111 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from scl.core.errors import DatasetError
+from scl.data.generate import DatasetSettings, generate_dataset
+from scl.data.storage import DatasetPaths, read_record
+
+ARGS = ["--num-scenes", "6", "--seed", "5", "--resolution", "48", "--objects", "8-9", "--quiet"]
+
+
+def scl(*args, **kw):
+    return subprocess.run(
+        [sys.executable, "-m", "scl.cli", *args], capture_output=True, text=True, **kw
+    )
+
+
+def contents(root: Path) -> dict[str, str]:
+    paths = DatasetPaths(root)
+    out = {}
+    for i in range(6):
+        rec = read_record(paths, i)
+        frame = rec.target_observation.frames[0]
+        out[f"{i}"] = (
+            paths.scene(i).read_text(),
+            paths.initial(i).read_text(),
+            frame.rgb.tobytes(),
+        )
+    return out
+
+
+@pytest.mark.slow
+def test_killed_run_resumes_to_the_same_dataset(tmp_path):
+    reference = tmp_path / "ref"
+    assert scl("generate", *ARGS, "--out", str(reference)).returncode == 0
+    resumed = tmp_path / "resumed"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "scl.cli",
+            "generate",
+            *ARGS,
+            "--workers",
+            "2",
+            "--out",
+            str(resumed),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list((resumed / "scenes").glob("*.json"))) < 2:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done_before = len(list((resumed / "scenes").glob("*.json")))
+    assert 2 <= done_before < 6
+    result = scl("generate", *ARGS, "--workers", "2", "--out", str(resumed))
+    assert result.returncode == 0, result.stderr
+    assert f"{done_before} already complete" in result.stdout
+    assert contents(resumed) == contents(reference)
+    manifest = json.loads((resumed / "manifest.json").read_text())
+    assert manifest["counts"]["scenes"] == 6 and manifest["counts"]["state"] == "complete"
+    ref_manifest = json.loads((reference / "manifest.json").read_text())
+    assert manifest["counts"]["attempts"] == ref_manifest["counts"]["attempts"]
+    assert not list(resumed.glob("*/*.tmp"))
+
+
+def test_manifest_settings_mismatch_is_refused_and_nothing_is_lost(tmp_path):
+    settings = DatasetSettings(num_scenes=1, seed=1, resolution=32, initial=False)
+    generate_dataset(tmp_path, settings, progress=False)
+    before = (tmp_path / "scenes" / "000000.json").read_text()
+    with pytest.raises(DatasetError, match="different settings"):
+        generate_dataset(
+            tmp_path, DatasetSettings(num_scenes=1, seed=2, resolution=32), progress=False
+        )
+    assert (tmp_path / "scenes" / "000000.json").read_text() == before
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--num-scenes", "0", "--seed", "1"], "--num-scenes"),
+        (["--num-scenes", "2", "--seed", "1", "--objects", "9-8"], "--objects"),
+        (["--num-scenes", "2", "--seed", "1", "--levels", "0-2"], "--levels"),
+        (["--num-scenes", "2", "--seed", "1", "--workers", "0"], "--workers"),
+        (["--num-scenes", "2", "--seed", "x"], "--seed"),
+        (["--num-scenes", "2", "--seed", "1", "--objects", "2-2", "--levels", "3-3"], "levels"),
+    ],
+)
+def test_bad_input_gets_a_one_line_error(tmp_path, args, message):
+    result = scl("generate", *args, "--out", str(tmp_path / "d"))
+    assert result.returncode != 0
+    lines = [ln for ln in result.stderr.splitlines() if ln and "pybullet build time" not in ln]
+    assert len(lines) == 1 and message in lines[0], result.stderr
+
+
+def test_unwritable_out_is_a_one_line_error(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    result = scl("generate", "--num-scenes", "1", "--seed", "1", "--out", str(blocker / "sub"))
+    assert result.returncode == 1
+    assert "cannot write" in result.stderr
