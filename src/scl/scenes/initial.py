@@ -1,5 +1,6 @@
 """Initial layouts: the target's objects spread on the table in a staging area beside the build
-area, in stable resting orientations (flat face down), random yaw, no stacking, no overlap; settled in PyBullet.
+area, in stable resting orientations (flat face down), random yaw, no stacking, no overlap;
+settled in PyBullet.
 
 Object ids in the layout are a random permutation of 0 … N−1 (so nothing downstream can recover
 the correspondence from ids or spawn order, the reference release's shortcut); the true
