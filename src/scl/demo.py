@@ -17,7 +17,7 @@ from scl.core.scene import write_scene
 from scl.data.seeds import scene_seed
 from scl.scenes.generator import GeneratorConfig, StructureGenerator
 from scl.scenes.initial import generate_initial_layout
-from scl.sim.camera import default_rig, render_observation
+from scl.sim.camera import default_rig
 from scl.viz import frame_panels, montage, save_png
 
 
@@ -39,9 +39,7 @@ def run_demo(out: Path, seed: int = 0) -> dict:
         ):
             gen.world.reset()
             gen.world.spawn_scene(scene)
-            obs = render_observation(
-                gen.world.client_id, default_rig(center), gen.world.body_to_object()
-            )
+            obs = gen.world.observe(default_rig(center))
             path = out / f"{name}_cameras.png"
             save_png(montage([frame_panels(f) for f in obs.frames]), path)
             images[name] = path.name

@@ -457,3 +457,31 @@ def test_render_capture_round_trip_keeps_geometry(scene: Scene, tmp_path: Path) 
         assert mine.sum() > 50
         # 1 mm depth quantisation moves points by at most 0.5 mm along their rays.
         assert cube.surface_distance_m(cloud.points_world[mine]).max() < 0.7e-3
+
+
+def test_analytic_table_matches_a_rasterised_table():
+    """World.observe draws the table in closed form; it must equal rendering a real table."""
+    from helpers import obj, scene
+    from scl.sim.world import World
+
+    with World() as world:
+        world.spawn_scene(
+            scene(obj(0, "cuboid", [0.01, 0.0, 0.03]), obj(1, "roof", [0.06, 0.02, 0.0085]))
+        )
+        views = default_rig(resolution=96)
+        analytic = world.observe(views)
+        cid = world.client_id
+        vis = p.createVisualShape(
+            p.GEOM_BOX,
+            halfExtents=[1, 1, 0.001],
+            visualFramePosition=[0, 0, -0.001],
+            rgbaColor=[0.78, 0.74, 0.68, 1.0],
+            physicsClientId=cid,
+        )
+        p.createMultiBody(0, -1, vis, physicsClientId=cid)
+        for frame, view in zip(analytic.frames, views, strict=True):
+            raster = render_frame(cid, view, world.body_to_object())
+            assert ((raster.depth_m > 0) == (frame.depth_m > 0)).all()
+            np.testing.assert_allclose(frame.depth_m, raster.depth_m, atol=5e-5)
+            assert (np.abs(frame.rgb.astype(int) - raster.rgb).max(-1) > 3).mean() < 1e-3
+            np.testing.assert_array_equal(frame.instance_ids, raster.instance_ids)

@@ -99,12 +99,12 @@ def _prepare_folder(out: Path, settings: DatasetSettings) -> DatasetPaths:
 
 
 # -- worker side ----------------------------------------------------------------------------
+_THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 _WORKER: dict[str, Any] = {}
 
 
 def _worker_init(settings: DatasetSettings, out: str) -> None:
     # One generator (one PyBullet client) per worker process, kept for its lifetime.
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
     _WORKER["settings"] = settings
     _WORKER["paths"] = DatasetPaths(Path(out))
     _WORKER["generator"] = StructureGenerator(
@@ -116,7 +116,7 @@ def produce_record(
     generator: StructureGenerator, settings: DatasetSettings, index: int
 ) -> SceneRecord:
     """Generate index ``index`` of a dataset: structure, layout and observations."""
-    from scl.sim.camera import default_rig, render_observation
+    from scl.sim.camera import default_rig
 
     t0 = time.perf_counter()
     seed = scene_seed(settings.seed, settings.split, index, "structure")
@@ -129,7 +129,7 @@ def produce_record(
         world.reset()
         world.spawn_scene(target)
         views = default_rig(resolution=settings.resolution)
-        target_obs = render_observation(world.client_id, views, world.body_to_object())
+        target_obs = world.observe(views)
     t_render = time.perf_counter()
     if settings.initial:
         layout_seed = scene_seed(settings.seed, settings.split, index, "layout")
@@ -139,7 +139,7 @@ def produce_record(
             world.spawn_scene(initial)
             center = tuple(initial.meta["staging_center_xy"])
             views = default_rig(center, resolution=settings.resolution)
-            initial_obs = render_observation(world.client_id, views, world.body_to_object())
+            initial_obs = world.observe(views)
     t_end = time.perf_counter()
     stats = {
         "attempts": result.attempts,
@@ -205,7 +205,20 @@ def _iterate(
             _WORKER.clear()
         return
     ctx = mp.get_context("spawn")
-    with ctx.Pool(workers, initializer=_worker_init, initargs=(settings, str(out))) as pool:
+    # One thread per worker: the workers already use every core, and BLAS thread pools in each
+    # of them would only fight over the same cores. The variables must be set before the
+    # children import numpy, i.e. in the environment they inherit.
+    saved = {k: os.environ.get(k) for k in _THREAD_VARIABLES}
+    os.environ.update(dict.fromkeys(_THREAD_VARIABLES, "1"))
+    try:
+        pool = ctx.Pool(workers, initializer=_worker_init, initargs=(settings, str(out)))
+    finally:
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+    with pool:
         yield from pool.imap_unordered(_worker_run, todo, chunksize=1)
 
 

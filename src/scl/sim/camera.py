@@ -24,6 +24,7 @@ given.
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from collections.abc import Mapping, Sequence
@@ -332,6 +333,68 @@ def _object_id_lookup(
     return lut[index]
 
 
+@dataclass(frozen=True)
+class TablePlane:
+    """The table top, drawn analytically into renders instead of rasterised.
+
+    TinyRenderer spends ~75% of a 512 × 512 frame shading the table that fills most pixels; the
+    table is the plane z = ``height_m``, so its depth along every pixel ray is known in closed
+    form. Pixels where no body was hit get that depth (within the table's square extent and the
+    far plane) and the flat colour TinyRenderer gives it (measured: (186, 176, 162) for the
+    world's table colour under the default light), which is what rasterising it produced.
+    """
+
+    height_m: float = 0.0
+    half_size_m: float = 1.0
+    rgb: tuple[int, int, int] = (186, 176, 162)
+
+    def composite(
+        self,
+        view: CameraView,
+        rgb: NDArray[np.uint8],
+        depth_m: NDArray[np.float32],
+        hit: NDArray[np.bool_],
+        far_m: float,
+    ) -> None:
+        """Fill the pixels not in ``hit`` with the table (in place)."""
+        table_depth_m = self.depth_image(view, far_m)
+        fill = ~hit & (table_depth_m > 0)
+        depth_m[fill] = table_depth_m[fill]
+        rgb[fill] = self.rgb
+
+    def depth_image(self, view: CameraView, far_m: float) -> NDArray[np.float32]:
+        """(H, W) depth of the table along every pixel ray, 0 where the ray misses it (cached
+        per view: the rig does not move)."""
+        key = (
+            view.width,
+            view.height,
+            view.K.tobytes(),
+            view.T_world_camera.tobytes(),
+            self.height_m,
+            self.half_size_m,
+            far_m,
+        )
+        return _table_depth_image(key)
+
+
+@functools.lru_cache(maxsize=64)
+def _table_depth_image(key: tuple) -> NDArray[np.float32]:
+    width, height, K_bytes, T_bytes, table_z_m, half_size_m, far_m = key
+    K = np.frombuffer(K_bytes, dtype=np.float64).reshape(3, 3)
+    T_world_camera = np.frombuffer(T_bytes, dtype=np.float64).reshape(4, 4)
+    v, u = np.mgrid[0:height, 0:width]
+    pixels = np.stack([u, v, np.ones_like(u)], axis=-1).reshape(-1, 3).astype(np.float64)
+    rays_world = pixels @ np.linalg.inv(K).T @ T_world_camera[:3, :3].T
+    eye = T_world_camera[:3, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (table_z_m - eye[2]) / rays_world[:, 2]  # = camera-frame depth (rays have z = 1)
+    xy = eye[:2] + t[:, None] * rays_world[:, :2]
+    ok = (t > 0) & (t < far_m) & np.all(np.abs(xy) <= half_size_m, axis=1)
+    depth = np.where(ok, t, 0.0).astype(np.float32).reshape(height, width)
+    depth.setflags(write=False)
+    return depth
+
+
 def render_frame(
     client_id: int,
     view: CameraView,
@@ -342,6 +405,7 @@ def render_frame(
     noise: DepthNoise | None = None,
     near_m: float = NEAR_M,
     far_m: float = FAR_M,
+    table: TablePlane | None = None,
 ) -> CameraFrame:
     """Render one RGB-D frame of PyBullet client ``client_id`` as seen by ``view``.
 
@@ -392,6 +456,8 @@ def render_frame(
     )
     segmentation = np.asarray(segmentation, dtype=np.int64).reshape(height, width)
     depth_m[segmentation < 0] = 0.0
+    if table is not None:
+        table.composite(view, rgb, depth_m, segmentation >= 0, far_m)
     instance_ids = _object_id_lookup(segmentation, body_to_object)
     if noise is not None:
         assert rng is not None
@@ -408,12 +474,21 @@ def render_observation(
     rng: np.random.Generator | None = None,
     noise: DepthNoise | None = None,
     renderer: str = "tiny",
+    table: TablePlane | None = None,
 ) -> Observation:
     """Render every view in ``views`` (see :func:`render_frame`); the noise of all frames is drawn
     from the one ``rng``, in view order."""
     return Observation(
         frames=tuple(
-            render_frame(client_id, view, body_to_object, renderer=renderer, rng=rng, noise=noise)
+            render_frame(
+                client_id,
+                view,
+                body_to_object,
+                renderer=renderer,
+                rng=rng,
+                noise=noise,
+                table=table,
+            )
             for view in views
         )
     )

@@ -6,7 +6,7 @@ one process (and one per worker process). The table is the plane z = 0 (CONTRACT
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -14,9 +14,11 @@ import numpy as np
 import pybullet as p
 
 from scl.core.geometry import Pose
+from scl.core.observation import CameraView, Observation
 from scl.core.scene import ObjectSpec, SceneSpec
 from scl.objects.assets import urdf_path
 from scl.objects.catalog import get_class
+from scl.sim.camera import DepthNoise, TablePlane, render_observation
 
 GRAVITY_M_S2 = -9.81
 TIME_STEP_S = 1.0 / 240.0
@@ -44,6 +46,7 @@ class World:
     """
 
     def __init__(self, gui: bool = False) -> None:
+        self.gui = gui
         self.client_id = p.connect(p.GUI if gui else p.DIRECT)
         if self.client_id < 0:
             raise RuntimeError("could not start a PyBullet client")
@@ -60,14 +63,20 @@ class World:
         p.setTimeStep(self.time_step_s, physicsClientId=cid)
         p.setPhysicsEngineParameter(deterministicOverlappingPairs=1, physicsClientId=cid)
         plane = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid)
-        visual = p.createVisualShape(
-            p.GEOM_BOX,
-            halfExtents=[TABLE_HALF_SIZE_M, TABLE_HALF_SIZE_M, 0.001],
-            visualFramePosition=[0, 0, -0.001],
-            rgbaColor=[0.78, 0.74, 0.68, 1.0],
-            physicsClientId=cid,
-        )
+        # Headless renders draw the table analytically (camera.TablePlane, 4× faster); only the
+        # GUI gets a visual table.
+        visual = -1
+        if self.gui:
+            visual = p.createVisualShape(
+                p.GEOM_BOX,
+                halfExtents=[TABLE_HALF_SIZE_M, TABLE_HALF_SIZE_M, 0.001],
+                visualFramePosition=[0, 0, -0.001],
+                rgbaColor=[0.78, 0.74, 0.68, 1.0],
+                physicsClientId=cid,
+            )
         self.table_id = p.createMultiBody(0, plane, visual, physicsClientId=cid)
+        if not self.gui:  # PyBullet gives a plane a default visual; hide it from TinyRenderer
+            p.changeVisualShape(self.table_id, -1, rgbaColor=[0, 0, 0, 0], physicsClientId=cid)
         p.changeDynamics(
             self.table_id,
             -1,
@@ -174,6 +183,23 @@ class World:
         for _ in range(count):
             p.stepSimulation(physicsClientId=self.client_id)
         self.sim_time_s += count * self.time_step_s
+
+    def observe(
+        self,
+        views: Sequence[CameraView],
+        rng: np.random.Generator | None = None,
+        noise: DepthNoise | None = None,
+    ) -> Observation:
+        """Render the world from ``views``: RGB, metric depth and object-id masks, with the table
+        composited analytically (see ``camera.TablePlane``)."""
+        return render_observation(
+            self.client_id,
+            views,
+            self.body_to_object(),
+            rng=rng,
+            noise=noise,
+            table=TablePlane(half_size_m=TABLE_HALF_SIZE_M),
+        )
 
     def scene(self, base: SceneSpec) -> SceneSpec:
         """``base`` with every spawned object's pose replaced by its current pose."""
