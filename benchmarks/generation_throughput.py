@@ -7,7 +7,8 @@ for 8–10-object, 3-level scenes, in two configurations:
   * ``target``: target observation only (``--no-initial``).
 
 Usage:
-    .venv/bin/python benchmarks/generation_throughput.py --scenes 120 --out docs/results/generation_throughput.json
+    .venv/bin/python benchmarks/generation_throughput.py --scenes 100 \
+        --out docs/results/generation_throughput.json
 """
 
 from __future__ import annotations
