@@ -3,6 +3,8 @@
 Usage:
     scl generate --num-scenes 100 --seed 0 --out data/train [--objects 8-10] [--levels 3-3]
                  [--workers 2] [--split train|val|test] [--no-initial] [--no-observations]
+    scl train segmenter|classifier --data DIR [--data DIR2] [--val DIR] --out FILE.safetensors
+    scl evaluate-perception --data DIR [--weights DIR] [--oracle none|masks|full] [--json]
     scl demo [--out scl-demo] [--seed 0]
 """
 
@@ -106,6 +108,12 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--no-observations", action="store_true", help="skip camera renders")
     gen.add_argument("--quiet", action="store_true", help="no progress bar")
     gen.set_defaults(func=_cmd_generate)
+
+    from scl.perception.evaluate import add_evaluate_parser
+    from scl.training.cli import add_train_parser
+
+    add_train_parser(sub)
+    add_evaluate_parser(sub)
 
     demo = sub.add_parser("demo", help="generate a scene and run the pipeline; write a report")
     demo.add_argument("--out", default="scl-demo", help="report folder")

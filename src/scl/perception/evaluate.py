@@ -1,0 +1,343 @@
+"""Held-out evaluation of every perception stage (``scl evaluate-perception``).
+
+For each dataset index, the stored clean renders of the target and the initial scene get the
+default sensor noise (``DepthNoise.default()``, its own seeded stream, never the training one),
+are perceived from the images alone and compared with the simulator's ground truth:
+
+- **instance recovery**: a ground-truth object (one with fused points) is recovered when a
+  predicted instance overlaps its points with IoU ≥ 0.5; predicted instances matching no object
+  are false detections;
+- **classification accuracy** over recovered objects;
+- **pose error** of recovered objects: position error (m) and the contract's symmetry-aware
+  orientation error (and the raw one);
+- **correspondence accuracy** (scenes with both observations): a target object is correct when
+  it was recovered and the initial object the matcher gave it is (a) the one the ground-truth
+  poses' optimal assignment gives it, or (b) of its class and no more than
+  ``CORRESPONDENCE_TOLERANCE_RAD`` worse in true rotation — identical blocks are
+  interchangeable, so any partner needing no more turning is as good as the generator's
+  (arbitrary) pairing, whose raw agreement is reported too;
+- **seconds per scene** for each stage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import warnings
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from scl.core.scene import SceneSpec
+from scl.objects.catalog import get_class
+from scl.objects.symmetry import symmetric_orientation_error
+from scl.perception.correspondence import PosedObject, cost_matrix, match_objects
+from scl.perception.metrics import match_instances
+from scl.perception.pipeline import (
+    DetectedObject,
+    PerceptionConfig,
+    PerceptionModels,
+    PerceptionResult,
+    perceive_detailed,
+)
+
+CORRESPONDENCE_TOLERANCE_RAD = 0.05
+"""A partner needing at most this much more true rotation than the optimal one is correct."""
+
+EVAL_NOISE_SEED = 7_000_001
+"""Noise stream of evaluation (training caches use small seeds)."""
+
+
+def _quantiles(values: list[float]) -> dict[str, float]:
+    if not values:
+        return {"n": 0}
+    a = np.asarray(values, dtype=np.float64)
+    return {
+        "n": len(a),
+        "mean": float(a.mean()),
+        "median": float(np.median(a)),
+        "p95": float(np.percentile(a, 95)),
+        "max": float(a.max()),
+    }
+
+
+def _score_observation(
+    result: PerceptionResult, scene: SceneSpec, acc: dict[str, Any]
+) -> dict[int, DetectedObject]:
+    """Accumulate instance/class/pose measures; returns GT object id → its detection."""
+    cloud = result.cloud
+    assert cloud.object_ids is not None
+    m = match_instances(cloud.object_ids, result.segments)
+    acc["objects_seen"] += len(m.gt_ids)
+    acc["objects_in_scene"] += len(scene.objects)
+    acc["recovered"] += m.recovered
+    acc["false_detections"] += m.false_detections
+    by_gt: dict[int, DetectedObject] = {}
+    for g, oid in enumerate(m.gt_ids):
+        k = int(m.matched_pred[g])
+        if k < 0:
+            acc["missed"].append(int(oid))
+            continue
+        det = result.objects[k]
+        obj = scene.object(int(oid))
+        by_gt[int(oid)] = det
+        ok = det.class_index == obj.class_index
+        acc["class_correct"] += int(ok)
+        acc["class_total"] += 1
+        acc["confusion"][obj.class_index][det.class_index] += 1
+        pe = float(np.linalg.norm(det.pose.position_array - obj.pose.position_array))
+        oe = symmetric_orientation_error(
+            obj.shape, det.pose.orientation_array, obj.pose.orientation_array
+        )
+        acc["position_error_m"].append(pe)
+        acc["orientation_error_sym"].append(oe)
+        acc["per_class_pos"][obj.shape].append(pe)
+        acc["per_class_ori"][obj.shape].append(oe)
+        if ok:
+            acc["position_error_m_correct_class"].append(pe)
+            acc["orientation_error_sym_correct_class"].append(oe)
+    for key, value in result.timings_s.items():
+        acc["seconds"][key].append(value)
+    return by_gt
+
+
+def _score_correspondence(
+    target: SceneSpec,
+    initial: SceneSpec,
+    t_det: dict[int, DetectedObject],
+    i_det: dict[int, DetectedObject],
+    t_all: list[DetectedObject],
+    i_all: list[DetectedObject],
+    acc: dict[str, Any],
+) -> None:
+    """Correspondence accuracy of one scene (see the module docstring)."""
+    target_of_initial = dict(
+        zip([o.id for o in initial.objects], initial.meta["target_ids"], strict=True)
+    )
+    # Ground-truth optimal assignment from true poses, with the pipeline's own cost.
+    t_gt = [PosedObject(o.class_index, o.pose) for o in target.objects]
+    i_gt = [PosedObject(o.class_index, o.pose) for o in initial.objects]
+    gt_match = match_objects(t_gt, i_gt).initial_for_target()
+    _, true_angle, _ = cost_matrix(t_gt, i_gt)
+    t_row = {o.id: r for r, o in enumerate(target.objects)}
+    i_col = {o.id: c for c, o in enumerate(initial.objects)}
+    # Predicted assignment on estimated poses.
+    pred = match_objects(
+        [PosedObject(d.class_index, d.pose) for d in t_all],
+        [PosedObject(d.class_index, d.pose) for d in i_all],
+    ).initial_for_target()
+    for o in target.objects:
+        acc["corr_total"] += 1
+        det = t_det.get(o.id)
+        if det is None or det.index not in pred:
+            continue
+        partner = i_all[pred[det.index]]
+        j = partner.source_object_id
+        if j is None or j not in i_col or i_det.get(j) is not partner:
+            continue  # matched to a false or unrecovered initial detection
+        r = t_row[o.id]
+        j_star = initial.objects[gt_match[r]].id if r in gt_match else None
+        same_class = initial.object(j).class_index == o.class_index
+        ok = j == j_star or (
+            same_class
+            and j_star is not None
+            and true_angle[r, i_col[j]]
+            <= true_angle[r, i_col[j_star]] + CORRESPONDENCE_TOLERANCE_RAD
+        )
+        acc["corr_correct"] += int(ok)
+        acc["corr_generator_agree"] += int(target_of_initial.get(j) == o.id)
+        acc["corr_gt_assignment_agree"] += int(j == j_star)
+        acc["corr_true_rotation_rad"].append(
+            float(true_angle[r, i_col[j]]) if same_class else np.pi
+        )
+
+
+def evaluate_perception(
+    data_dir: Path,
+    models: PerceptionModels,
+    *,
+    limit: int | None = None,
+    oracle: str = "none",
+    noise_seed: int = EVAL_NOISE_SEED,
+    config: PerceptionConfig | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Run perception on every index of ``data_dir`` and summarise (see the module docstring)."""
+    from scl.data.storage import DatasetPaths, read_record
+    from scl.training.data import noise_rng, noisy_observation
+
+    paths = DatasetPaths(Path(data_dir))
+    n = len(sorted((Path(data_dir) / "scenes").glob("*.json")))
+    if limit is not None:
+        n = min(n, limit)
+    acc: dict[str, Any] = {
+        "objects_seen": 0,
+        "objects_in_scene": 0,
+        "recovered": 0,
+        "false_detections": 0,
+        "missed": [],
+        "class_correct": 0,
+        "class_total": 0,
+        "confusion": np.zeros((8, 8), dtype=np.int64),
+        "position_error_m": [],
+        "orientation_error_sym": [],
+        "position_error_m_correct_class": [],
+        "orientation_error_sym_correct_class": [],
+        "per_class_pos": defaultdict(list),
+        "per_class_ori": defaultdict(list),
+        "seconds": defaultdict(list),
+        "corr_total": 0,
+        "corr_correct": 0,
+        "corr_generator_agree": 0,
+        "corr_gt_assignment_agree": 0,
+        "corr_true_rotation_rad": [],
+    }
+    observations = scenes_with_initial = 0
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n, unit="scene", desc="evaluate", file=sys.stderr)
+    t_start = time.perf_counter()
+    for index in range(n):
+        rec = read_record(paths, index)
+        dets: dict[str, tuple[dict[int, DetectedObject], list[DetectedObject]]] = {}
+        for which, scene, obs in (
+            ("target", rec.target, rec.target_observation),
+            ("initial", rec.initial, rec.initial_observation),
+        ):
+            if obs is None or scene is None:
+                continue
+            noisy = noisy_observation(obs, noise_rng(noise_seed, index, which))
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)
+                result = perceive_detailed(noisy, models, config, oracle=oracle, scene=scene)
+            observations += 1
+            dets[which] = (_score_observation(result, scene, acc), result.objects)
+        if "target" in dets and "initial" in dets and rec.initial is not None:
+            scenes_with_initial += 1
+            _score_correspondence(
+                rec.target,
+                rec.initial,
+                dets["target"][0],
+                dets["initial"][0],
+                dets["target"][1],
+                dets["initial"][1],
+                acc,
+            )
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    names = [get_class(c).name for c in range(8)]
+    return {
+        "format": "scl.perception-evaluation/1",
+        "data": str(data_dir),
+        "scenes": n,
+        "observations": observations,
+        "oracle": oracle,
+        "noise": "DepthNoise.default()",
+        "noise_seed": noise_seed,
+        "instance_recovery_iou50": acc["recovered"] / max(acc["objects_seen"], 1),
+        "objects_seen": acc["objects_seen"],
+        "objects_in_scenes": acc["objects_in_scene"],
+        "objects_recovered": acc["recovered"],
+        "false_detections_per_observation": acc["false_detections"] / max(observations, 1),
+        "false_detections_total": acc["false_detections"],
+        "classification_accuracy": acc["class_correct"] / max(acc["class_total"], 1),
+        "confusion": {"classes": names, "rows_true_cols_pred": acc["confusion"].tolist()},
+        "position_error_m": _quantiles(acc["position_error_m"]),
+        "orientation_error_sym": _quantiles(acc["orientation_error_sym"]),
+        "position_error_m_correct_class": _quantiles(acc["position_error_m_correct_class"]),
+        "orientation_error_sym_correct_class": _quantiles(
+            acc["orientation_error_sym_correct_class"]
+        ),
+        "per_class": {
+            s: {
+                "position_error_m": _quantiles(acc["per_class_pos"][s]),
+                "orientation_error_sym": _quantiles(acc["per_class_ori"][s]),
+            }
+            for s in names
+            if acc["per_class_pos"][s]
+        },
+        "correspondence": {
+            "scenes": scenes_with_initial,
+            "target_objects": acc["corr_total"],
+            "accuracy": acc["corr_correct"] / max(acc["corr_total"], 1),
+            "agrees_with_gt_pose_assignment": acc["corr_gt_assignment_agree"]
+            / max(acc["corr_total"], 1),
+            "agrees_with_generator_pairing": acc["corr_generator_agree"]
+            / max(acc["corr_total"], 1),
+            "true_rotation_rad": _quantiles(acc["corr_true_rotation_rad"]),
+            "tolerance_rad": CORRESPONDENCE_TOLERANCE_RAD,
+        },
+        "seconds_per_observation": {k: _quantiles(v) for k, v in acc["seconds"].items()},
+        "wall_s": time.perf_counter() - t_start,
+    }
+
+
+def add_evaluate_parser(sub) -> None:
+    """Register ``evaluate-perception`` on the ``scl`` sub-command parser."""
+    from scl.cli import positive_int
+
+    ev = sub.add_parser(
+        "evaluate-perception",
+        help="measure segmentation, classification, pose and correspondence on a dataset",
+    )
+    ev.add_argument("--data", required=True, help="held-out dataset folder")
+    ev.add_argument("--weights", default=None, help="folder with segmenter/classifier weights")
+    ev.add_argument("--limit", type=positive_int, default=None, help="first N scenes only")
+    ev.add_argument("--oracle", choices=("none", "masks", "full"), default="none")
+    ev.add_argument("--noise-seed", type=int, default=EVAL_NOISE_SEED)
+    ev.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads")
+    ev.add_argument("--out", default=None, help="also write the summary JSON here")
+    ev.add_argument("--json", action="store_true", help="print only the summary JSON")
+    ev.set_defaults(func=run_evaluate)
+
+
+def run_evaluate(args: argparse.Namespace) -> int:
+    import torch
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    models = PerceptionModels.load(args.weights)
+    summary = evaluate_perception(
+        Path(args.data),
+        models,
+        limit=args.limit,
+        oracle=args.oracle,
+        noise_seed=args.noise_seed,
+        progress=not args.json,
+    )
+    text = json.dumps(summary, indent=1)
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(text + "\n")
+    if args.json:
+        print(text)
+    else:
+        s = summary
+        print(
+            f"{s['data']}: {s['scenes']} scenes / {s['observations']} observations "
+            f"(oracle={s['oracle']})\n"
+            f"  instance recovery IoU>=0.5: {s['instance_recovery_iou50']:.4f} "
+            f"({s['objects_recovered']}/{s['objects_seen']}), false detections per "
+            f"observation {s['false_detections_per_observation']:.3f}\n"
+            f"  classification accuracy: {s['classification_accuracy']:.4f}\n"
+            f"  position error median {1000 * s['position_error_m'].get('median', np.nan):.2f} mm"
+            f", p95 {1000 * s['position_error_m'].get('p95', np.nan):.2f} mm\n"
+            f"  sym. orientation error median "
+            f"{s['orientation_error_sym'].get('median', np.nan):.4f}"
+            f", p95 {s['orientation_error_sym'].get('p95', np.nan):.4f}\n"
+            f"  correspondence accuracy {s['correspondence']['accuracy']:.4f} "
+            f"({s['correspondence']['target_objects']} target objects)\n"
+            f"  seconds per observation: "
+            + ", ".join(
+                f"{k} {v.get('mean', np.nan):.3f}" for k, v in s["seconds_per_observation"].items()
+            )
+        )
+    return 0

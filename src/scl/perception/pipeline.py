@@ -1,0 +1,305 @@
+"""The whole perception: an RGB-D observation → one :class:`DetectedObject` per physical object.
+
+``perceive(observation, models)`` runs fusion → instance segmentation (PointNet++ class + centre
+offsets, clustering) → classification and embedding (PointNet++ classifier) → pose estimation
+against the predicted class's mesh. Where the classifier is unsure (a runner-up class above
+``PerceptionConfig.candidate_probability``), each candidate class is fitted and the class whose
+mesh explains the points best wins (score = fit − ``class_prior_weight`` · log-probability
+penalty): the classifier sees unit-ball-normalised clouds and so cannot use absolute size, which
+the mesh fit can.
+
+Oracle modes, for ablations only (never the default): ``oracle="masks"`` replaces the segmenter by
+the simulator's instance masks; ``oracle="full"`` also takes classes and poses from the scene
+that was rendered (embeddings are still computed when a classifier is given).
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from scl.core.geometry import Pose
+from scl.core.observation import BACKGROUND_ID, Observation
+from scl.core.scene import SceneSpec
+from scl.models.io import load_model
+from scl.models.pointnet2 import PointNet2Classifier, PointNet2Segmenter, normalize_to_unit_ball
+from scl.perception.errors import PerceptionError
+from scl.perception.fusion import FusedCloud, FusionConfig, fuse_observation
+from scl.perception.pose import DepthView, PoseConfig, PoseEstimate, estimate_pose
+from scl.perception.segmentation import SegmentationConfig, segment_cloud
+
+OracleMode = Literal["none", "masks", "full"]
+
+SEGMENTER_FILE = "segmenter.safetensors"
+CLASSIFIER_FILE = "classifier.safetensors"
+
+
+@dataclass(frozen=True)
+class DetectedObject:
+    """One perceived object.
+
+    ``points_world`` (M, 3) its fused points (m, world frame); ``class_index`` the catalog class;
+    ``class_probabilities`` (8,) the classifier's softmax (one-hot in full-oracle mode without a
+    classifier); ``embedding`` (256,) the classifier's penultimate activation (zeros without a
+    classifier); ``pose`` / ``T_world_object`` the estimated object-frame pose (symmetry
+    representative, CONTRACT.md §1); ``confidence`` in [0, 1]: class probability × pose-fit
+    score; ``center_world`` the segmenter's centre estimate; ``source_object_id`` the simulator
+    id the points mostly came from (only when masks were available, for evaluation);
+    ``segmenter_class_votes`` (9,) the segmenter's per-point class shares (8 = background).
+    """
+
+    index: int
+    points_world: NDArray[np.float64]
+    class_index: int
+    class_probabilities: NDArray[np.float64]
+    embedding: NDArray[np.float32]
+    pose: Pose
+    T_world_object: NDArray[np.float64]
+    confidence: float
+    center_world: NDArray[np.float64]
+    pose_fit: PoseEstimate | None = None
+    source_object_id: int | None = None
+    segmenter_class_votes: NDArray[np.float64] | None = None
+
+
+@dataclass(frozen=True)
+class PerceptionConfig:
+    """Knobs of :func:`perceive` (each stage has its own config).
+
+    Attributes:
+        classifier_points: points per object fed to the classifier (sampled, seeded).
+        candidate_probability: classes at least this probable are fitted when the top class is
+            not certain (at most ``max_candidates``).
+        class_prior_weight: weight of ``-log p(class)`` against the pose-fit score when several
+            classes are fitted.
+        min_points: segments with fewer points are ignored.
+        seed: seeds every sampling step.
+    """
+
+    fusion: FusionConfig = field(default_factory=FusionConfig)
+    segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
+    pose: PoseConfig = field(default_factory=PoseConfig)
+    classifier_points: int = 512
+    candidate_probability: float = 0.05
+    max_candidates: int = 3
+    class_prior_weight: float = 0.02
+    min_points: int = 15
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class PerceptionModels:
+    """The trained networks perception uses (either may be ``None`` in oracle modes)."""
+
+    segmenter: PointNet2Segmenter | None
+    classifier: PointNet2Classifier | None
+
+    @staticmethod
+    def load(
+        folder: str | Path | None = None, device: str | torch.device = "cpu"
+    ) -> PerceptionModels:
+        """Load ``segmenter.safetensors`` and ``classifier.safetensors`` from ``folder`` (default:
+        the weights shipped in the package, ``scl/weights/``)."""
+        base = Path(str(resources.files("scl") / "weights")) if folder is None else Path(folder)
+        models = []
+        for name in (SEGMENTER_FILE, CLASSIFIER_FILE):
+            path = base / name
+            if not path.exists():
+                raise PerceptionError(f"{path}: missing model weights")
+            models.append(load_model(path, device))
+        seg, cls = models
+        if not isinstance(seg, PointNet2Segmenter) or not isinstance(cls, PointNet2Classifier):
+            raise PerceptionError(f"{base}: weights are not a segmenter and a classifier")
+        return PerceptionModels(seg, cls)
+
+
+@dataclass(frozen=True)
+class PerceptionResult:
+    """Detected objects with the fused cloud they came from and per-stage seconds."""
+
+    objects: list[DetectedObject]
+    cloud: FusedCloud
+    segments: list[NDArray[np.intp]]
+    timings_s: dict[str, float]
+
+
+@torch.no_grad()
+def classify_segments(
+    classifier: PointNet2Classifier,
+    clouds_world: list[NDArray[np.float64]],
+    num_points: int,
+    seed: int,
+) -> tuple[NDArray[np.float64], NDArray[np.float32]]:
+    """``(probabilities (K, 8), embeddings (K, 256))`` of K object clouds, in one batch."""
+    if not clouds_world:
+        return np.zeros((0, 8)), np.zeros((0, classifier.config.embedding_dim), np.float32)
+    rng = np.random.default_rng(seed)
+    sampled = []
+    for c in clouds_world:
+        pick = rng.choice(len(c), size=num_points, replace=len(c) < num_points)
+        sampled.append(c[pick])
+    pos = torch.from_numpy(np.concatenate(sampled).astype(np.float32))
+    batch = torch.arange(len(sampled)).repeat_interleave(num_points)
+    pos, _, _ = normalize_to_unit_ball(pos, batch)
+    device = next(classifier.parameters()).device
+    classifier.eval()
+    logits, emb = classifier.logits_and_embedding(
+        pos.to(device), batch.to(device), num_graphs=len(sampled)
+    )
+    probs = torch.softmax(logits, dim=1).cpu().double().numpy()
+    return probs, emb.cpu().float().numpy()
+
+
+def _oracle_segments(cloud: FusedCloud) -> tuple[list[NDArray[np.intp]], list[int]]:
+    if cloud.object_ids is None:
+        raise PerceptionError("oracle segmentation needs simulator instance masks")
+    ids = [int(i) for i in np.unique(cloud.object_ids) if i != BACKGROUND_ID]
+    return [np.flatnonzero(cloud.object_ids == i) for i in ids], ids
+
+
+def _majority_id(cloud: FusedCloud, idx: NDArray[np.intp]) -> int | None:
+    if cloud.object_ids is None or len(idx) == 0:
+        return None
+    ids, counts = np.unique(cloud.object_ids[idx], return_counts=True)
+    return int(ids[np.argmax(counts)])
+
+
+def perceive_detailed(
+    observation: Observation,
+    models: PerceptionModels,
+    config: PerceptionConfig | None = None,
+    *,
+    oracle: OracleMode = "none",
+    scene: SceneSpec | None = None,
+) -> PerceptionResult:
+    """:func:`perceive` with the fused cloud, segments and timings (see the module docstring)."""
+    cfg = config or PerceptionConfig()
+    if oracle not in ("none", "masks", "full"):
+        raise ValueError(f"unknown oracle mode {oracle!r}")
+    if oracle == "full" and scene is None:
+        raise PerceptionError("oracle='full' needs the rendered scene (ground-truth poses)")
+    if oracle == "none" and models.segmenter is None:
+        raise PerceptionError("perception needs a segmenter (or an oracle mode)")
+    if oracle != "full" and models.classifier is None:
+        raise PerceptionError("perception needs a classifier (or oracle='full')")
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    cloud = fuse_observation(observation, cfg.fusion)
+    timings["fusion"] = time.perf_counter() - t0
+    if len(cloud) == 0:
+        return PerceptionResult([], cloud, [], {**timings, "total": timings["fusion"]})
+
+    t1 = time.perf_counter()
+    centres: list[NDArray[np.float64] | None]
+    seg_votes: list[NDArray[np.float64] | None]
+    if oracle == "none":
+        assert models.segmenter is not None
+        segs = segment_cloud(cloud, models.segmenter, cfg.segmentation)
+        segments = [s.indices for s in segs]
+        centres = [s.center_world for s in segs]
+        seg_votes = [s.class_votes for s in segs]
+        source_ids = [_majority_id(cloud, s) for s in segments]
+    else:
+        segments, ids = _oracle_segments(cloud)
+        centres = [None] * len(segments)
+        seg_votes = [None] * len(segments)
+        source_ids = list(ids)
+    keep = [k for k, s in enumerate(segments) if len(s) >= cfg.min_points]
+    segments = [segments[k] for k in keep]
+    centres = [centres[k] for k in keep]
+    seg_votes = [seg_votes[k] for k in keep]
+    source_ids = [source_ids[k] for k in keep]
+    timings["segmentation"] = time.perf_counter() - t1
+    if not segments:
+        warnings.warn("perception found no objects in the observation", UserWarning, stacklevel=2)
+
+    t2 = time.perf_counter()
+    clouds = [cloud.points_world[s] for s in segments]
+    if models.classifier is not None:
+        probs, embs = classify_segments(models.classifier, clouds, cfg.classifier_points, cfg.seed)
+    else:
+        probs = np.zeros((len(clouds), 8))
+        embs = np.zeros((len(clouds), 256), dtype=np.float32)
+    gt = {o.id: o for o in scene.objects} if scene is not None else {}
+    if oracle == "full":
+        for k, oid in enumerate(source_ids):
+            probs[k] = np.eye(8)[gt[oid].class_index]
+    timings["classification"] = time.perf_counter() - t2
+
+    t3 = time.perf_counter()
+    views = DepthView.from_observation(observation)
+    objects: list[DetectedObject] = []
+    for k, idx in enumerate(segments):
+        pts = cloud.points_world[idx]
+        dirs = cloud.view_dirs_world[idx]
+        p = probs[k]
+        if oracle == "full":
+            o = gt[source_ids[k]]
+            fit = None
+            cls_k, pose, conf = o.class_index, o.pose, 1.0
+        else:
+            order = np.argsort(-p)
+            cands = [int(order[0])] + [
+                int(c) for c in order[1 : cfg.max_candidates] if p[c] >= cfg.candidate_probability
+            ]
+            best: tuple[float, int, PoseEstimate] | None = None
+            for c in cands:
+                est = estimate_pose(
+                    pts,
+                    dirs,
+                    c,
+                    views=views,
+                    center_hint_world=centres[k],
+                    config=PoseConfig(**{**cfg.pose.__dict__, "seed": cfg.seed + k}),
+                )
+                value = est.score + cfg.class_prior_weight * float(np.log(max(p[c], 1e-9)))
+                if best is None or value > best[0]:
+                    best = (value, c, est)
+            assert best is not None
+            _, cls_k, fit = best
+            pose = fit.pose
+            conf = float(np.clip(p[cls_k], 0, 1) * np.clip(fit.score, 0, 1))
+        center = centres[k] if centres[k] is not None else pose.position_array
+        objects.append(
+            DetectedObject(
+                index=len(objects),
+                points_world=pts,
+                class_index=int(cls_k),
+                class_probabilities=p,
+                embedding=embs[k],
+                pose=pose,
+                T_world_object=pose.as_matrix(),
+                confidence=conf,
+                center_world=np.asarray(center, dtype=np.float64),
+                pose_fit=fit,
+                source_object_id=source_ids[k],
+                segmenter_class_votes=seg_votes[k],
+            )
+        )
+    timings["pose"] = time.perf_counter() - t3
+    timings["total"] = time.perf_counter() - t0
+    return PerceptionResult(objects, cloud, segments, timings)
+
+
+def perceive(
+    observation: Observation,
+    models: PerceptionModels,
+    config: PerceptionConfig | None = None,
+    *,
+    oracle: OracleMode = "none",
+    scene: SceneSpec | None = None,
+) -> list[DetectedObject]:
+    """Perceive the objects of one observation (see the module docstring).
+
+    Malformed observations raise :class:`PerceptionError`; an observation with no object
+    points (empty table) returns ``[]`` with a ``UserWarning``.
+    """
+    return perceive_detailed(observation, models, config, oracle=oracle, scene=scene).objects

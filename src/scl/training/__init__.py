@@ -1,0 +1,1 @@
+"""Training loops for the project's networks (perception: segmenter, classifier)."""
