@@ -30,7 +30,14 @@ from scl.scenes.placement import (
     rested_pose,
     rotation_z_to,
 )
-from scl.sim.physics_checks import check_stability, drop, support_graph, topological_levels
+from scl.sim.physics_checks import (
+    STABLE_ORIENTATION_TOL,
+    STABLE_POSITION_TOL_M,
+    check_stability,
+    drop,
+    support_graph,
+    topological_levels,
+)
 from scl.sim.world import World
 
 GENERATOR_VERSION = "scl.scenes.generator/1"
@@ -65,6 +72,10 @@ class GeneratorConfig:
         drop_s: how long placed objects may fall and come to rest before the stability test
             (which then starts from those rest poses, as a reload of the scene file would).
         settle_s, hold_s: the stability test's settling and holding times.
+        acceptance_margin: the generator keeps a scene only if it passes the stability test with
+            tolerances scaled by this factor (1 mm / 0.005 by default), so that a reload of the
+            file, which starts from rounded rest poses without the solver's warm contacts, passes
+            the contract test (2 mm / 0.01) with room to spare.
         max_attempts: attempts before giving up on a seed.
     """
 
@@ -82,6 +93,7 @@ class GeneratorConfig:
     drop_gap_m: float = 0.0005
     level0_tries: int = 100
     max_attempts: int = 200
+    acceptance_margin: float = 0.5
     drop_s: float = 0.5
     settle_s: float = 0.25
     hold_s: float = 1.0
@@ -149,6 +161,15 @@ def _choices(role: Role, classes: tuple[str, ...] | None = None):
             continue
         out.extend((cls, r) for r in cls.orientations(role))
     return out
+
+
+def _class_balanced_order(rng: np.random.Generator, options: list) -> np.ndarray:
+    """A random order of (class, orientation, …) options in which every class is equally likely
+    to come first, whatever its number of orientations (uniform over pairs would favour the
+    ccuboid's four orientations over the roof's two)."""
+    per_class = Counter(o[0].name for o in options)
+    weights = np.array([1.0 / per_class[o[0].name] for o in options])
+    return rng.choice(len(options), size=len(options), replace=False, p=weights / weights.sum())
 
 
 def _long_axis(cls: ObjectClass, rest: RestingOrientation) -> tuple[float, float]:
@@ -240,7 +261,7 @@ class StructureGenerator:
         options = _choices(Role.BASE, BASE_CLASSES)
         for _ in range(count):
             for _ in range(cfg.level0_tries):
-                cls, rest = options[int(rng.integers(len(options)))]
+                cls, rest = options[int(_class_balanced_order(rng, options)[0])]
                 yaw = float(rng.uniform(-math.pi, math.pi))
                 pose = self._level0_pose(rng, attempt, cls, rest, yaw, half)
                 if pose is None:
@@ -321,7 +342,7 @@ class StructureGenerator:
             line = mean_b - mean_a
             yaw_line = math.atan2(line[1], line[0])
             R_tilt = rotation_z_to(normal)
-            for j in rng.permutation(len(fitting)):
+            for j in _class_balanced_order(rng, fitting):
                 cls, rest, _, yaw_offset = fitting[int(j)]
                 yaw = yaw_line + yaw_offset + (math.pi if rng.random() < 0.5 else 0.0)
                 bottom = centre + cfg.drop_gap_m * normal
@@ -349,7 +370,7 @@ class StructureGenerator:
                 s.pose.rotation_matrix @ np.linalg.inv(s.resting.R_rest) @ np.array([1.0, 0.0, 0.0])
             )
             support_yaw = math.atan2(axis_x[1], axis_x[0])
-            for j in rng.permutation(len(options))[:8]:
+            for j in _class_balanced_order(rng, options)[:8]:
                 cls, rest = options[int(j)]
                 if rng.random() < cfg.aligned_stack_probability:
                     yaw = support_yaw + int(rng.integers(4)) * math.pi / 2
@@ -378,7 +399,13 @@ class StructureGenerator:
         objects = tuple(ObjectSpec(o.id, o.shape, dropped.poses[o.id]) for o in objects)
         world.reset()
         world.spawn_scene(SceneSpec(objects))
-        report = check_stability(world, settle_s=cfg.settle_s, hold_s=cfg.hold_s)
+        report = check_stability(
+            world,
+            settle_s=cfg.settle_s,
+            hold_s=cfg.hold_s,
+            position_tol_m=cfg.acceptance_margin * STABLE_POSITION_TOL_M,
+            orientation_tol=cfg.acceptance_margin * STABLE_ORIENTATION_TOL,
+        )
         if not report.stable:
             return "unstable"
         deps = support_graph(world)
