@@ -6,7 +6,8 @@ closest points of their top faces, so bridges may tilt and are yawed along the l
 supports), then stacks objects on single flat-topped supports. Classes and orientations are
 restricted by role (base, supporting level, top level). Every kept scene is spawned in PyBullet,
 must pass the stability test, and its ground-truth dependencies come from contacts; its poses are
-the settled ones. Rejected attempts are counted by reason.
+the settled ones (at rest after the drop: the poses the stability test certified). Rejected
+attempts are counted by reason.
 """
 
 from __future__ import annotations
@@ -394,11 +395,15 @@ class StructureGenerator:
         dropped = drop(world, cfg.drop_s)
         if not dropped.ok:
             return "collapsed_on_drop"
-        # The stability test starts from rest at the dropped poses, exactly as a reload of the
-        # scene file would.
-        objects = tuple(ObjectSpec(o.id, o.shape, dropped.poses[o.id]) for o in objects)
+        # The scene's poses are the rest poses after the drop, rounded as the file stores them;
+        # the stability test starts from exactly those, in a fresh world, so reloading the file
+        # replays the very test that certified it (PyBullet is deterministic).
+        at_rest = as_stored(
+            SceneSpec(tuple(ObjectSpec(o.id, o.shape, dropped.poses[o.id]) for o in objects))
+        )
+        objects = at_rest.objects
         world.reset()
-        world.spawn_scene(SceneSpec(objects))
+        world.spawn_scene(at_rest)
         report = check_stability(
             world,
             settle_s=cfg.settle_s,
@@ -409,7 +414,6 @@ class StructureGenerator:
         if not report.stable:
             return "unstable"
         deps = support_graph(world)
-        final = world.poses()
         ids = [p.object_id for p in built.placements]
         levels = topological_levels(ids, deps)
         if 1 + max(levels.values()) != num_levels:
@@ -425,11 +429,7 @@ class StructureGenerator:
             "orientations": [p.resting.name for p in built.placements],
             "bridges": sorted(a for a in ids if sum(1 for d in deps if d[0] == a) >= 2),
         }
-        scene = as_stored(
-            SceneSpec(
-                tuple(ObjectSpec(o.id, o.shape, final[o.id]) for o in objects), tuple(deps), meta
-            )
-        )
+        scene = as_stored(SceneSpec(objects, tuple(deps), meta))
         motion = max(report.max_settle_displacement_m, report.max_hold_displacement_m)
         return scene, intended, motion
 
