@@ -43,10 +43,10 @@ def test_model_surface_grid_finds_nearest_samples():
 
 
 def _partial_view(class_index: int, R, t, rng, noise_m=0.0005):
-    """Model points facing one of two cameras (above, and oblique from one side: the bottom and
-    the far sides stay unseen), posed and noisy."""
+    """Model points facing one of the rig's three camera directions (above, and obliquely from
+    +x+y and +x−y: the bottom and the −x sides stay unseen), posed and noisy."""
     s = model_surface(class_index)
-    dirs = np.array([[0.0, 0.0, 1.0], [0.6, 0.5, 0.62]])
+    dirs = np.array([[0.0, 0.0, 1.0], [0.15, 0.15, 0.2], [0.15, -0.15, 0.2]])
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
     facing = (s.normals_object @ R.T) @ dirs.T  # (S, 2)
     seen_by = np.argmax(facing, axis=1)

@@ -10,12 +10,14 @@ are perceived from the images alone and compared with the simulator's ground tru
 - **classification accuracy** over recovered objects;
 - **pose error** of recovered objects: position error (m) and the contract's symmetry-aware
   orientation error (and the raw one);
-- **correspondence accuracy** (scenes with both observations): a target object is correct when
-  it was recovered and the initial object the matcher gave it is (a) the one the ground-truth
-  poses' optimal assignment gives it, or (b) of its class and no more than
-  ``CORRESPONDENCE_TOLERANCE_RAD`` worse in true rotation — identical blocks are
-  interchangeable, so any partner needing no more turning is as good as the generator's
-  (arbitrary) pairing, whose raw agreement is reported too;
+- **correspondence accuracy** (scenes with both observations): the matcher's pairs (detections
+  mapped to simulator ids) are compared with the optimal assignment computed from the true
+  poses. Identical blocks are interchangeable, so the pairs of a class are all correct when
+  every target object of the class got a distinct, recovered partner and their total true
+  rotation is within ``CORRESPONDENCE_TOLERANCE_RAD`` per object of the optimum; otherwise only
+  the pairs needing no more true rotation (within the tolerance) than the optimal partner count.
+  Agreement with the true-pose assignment and with the generator's (arbitrary) pairing are
+  reported too;
 - **seconds per scene** for each stage.
 """
 
@@ -32,10 +34,12 @@ from typing import Any
 
 import numpy as np
 
+from scl.core.errors import DatasetError
 from scl.core.scene import SceneSpec
 from scl.objects.catalog import get_class
 from scl.objects.symmetry import symmetric_orientation_error
 from scl.perception.correspondence import PosedObject, cost_matrix, match_objects
+from scl.perception.errors import PerceptionError
 from scl.perception.metrics import match_instances
 from scl.perception.pipeline import (
     DetectedObject,
@@ -46,7 +50,7 @@ from scl.perception.pipeline import (
 )
 
 CORRESPONDENCE_TOLERANCE_RAD = 0.05
-"""A partner needing at most this much more true rotation than the optimal one is correct."""
+"""Slack (rad per object) on a class's total true rotation for its pairs to count as optimal."""
 
 EVAL_NOISE_SEED = 7_000_001
 """Noise stream of evaluation (training caches use small seeds)."""
@@ -123,37 +127,53 @@ def _score_correspondence(
     i_gt = [PosedObject(o.class_index, o.pose) for o in initial.objects]
     gt_match = match_objects(t_gt, i_gt).initial_for_target()
     _, true_angle, _ = cost_matrix(t_gt, i_gt)
-    t_row = {o.id: r for r, o in enumerate(target.objects)}
     i_col = {o.id: c for c, o in enumerate(initial.objects)}
-    # Predicted assignment on estimated poses.
+    # Predicted assignment on estimated poses, in ground-truth ids (None: no valid partner).
     pred = match_objects(
         [PosedObject(d.class_index, d.pose) for d in t_all],
         [PosedObject(d.class_index, d.pose) for d in i_all],
     ).initial_for_target()
-    for o in target.objects:
-        acc["corr_total"] += 1
+    partner: dict[int, int | None] = {}
+    for r, o in enumerate(target.objects):
         det = t_det.get(o.id)
-        if det is None or det.index not in pred:
-            continue
-        partner = i_all[pred[det.index]]
-        j = partner.source_object_id
-        if j is None or j not in i_col or i_det.get(j) is not partner:
-            continue  # matched to a false or unrecovered initial detection
-        r = t_row[o.id]
-        j_star = initial.objects[gt_match[r]].id if r in gt_match else None
-        same_class = initial.object(j).class_index == o.class_index
-        ok = j == j_star or (
-            same_class
-            and j_star is not None
-            and true_angle[r, i_col[j]]
-            <= true_angle[r, i_col[j_star]] + CORRESPONDENCE_TOLERANCE_RAD
-        )
-        acc["corr_correct"] += int(ok)
-        acc["corr_generator_agree"] += int(target_of_initial.get(j) == o.id)
-        acc["corr_gt_assignment_agree"] += int(j == j_star)
-        acc["corr_true_rotation_rad"].append(
-            float(true_angle[r, i_col[j]]) if same_class else np.pi
-        )
+        j = None
+        if det is not None and det.index in pred:
+            cand = i_all[pred[det.index]]
+            sid = cand.source_object_id
+            valid = sid is not None and sid in i_col and i_det.get(sid) is cand
+            if valid and initial.object(sid).class_index == o.class_index:
+                j = i_col[sid]
+        partner[r] = j
+    # Per class: the predicted pairs are right when the group's true turning is within the
+    # tolerance (per object) of the optimum; otherwise a pair is right when it needs no more
+    # true turning (within the tolerance) than the optimal partner of its target.
+    for c in sorted({o.class_index for o in target.objects}):
+        rows = [r for r, o in enumerate(target.objects) if o.class_index == c]
+        acc["corr_total"] += len(rows)
+        complete = all(partner[r] is not None for r in rows) and len(
+            {partner[r] for r in rows}
+        ) == len(rows)
+        optimum = sum(true_angle[r, gt_match[r]] for r in rows if r in gt_match)
+        if complete:
+            achieved = sum(true_angle[r, partner[r]] for r in rows)
+            group_ok = achieved <= optimum + CORRESPONDENCE_TOLERANCE_RAD * len(rows)
+        else:
+            group_ok = False
+        for r in rows:
+            j = partner[r]
+            if j is None:
+                continue
+            j_star = gt_match.get(r)
+            no_worse = j_star is not None and (
+                true_angle[r, j] <= true_angle[r, j_star] + CORRESPONDENCE_TOLERANCE_RAD
+            )
+            ok = group_ok or no_worse
+            acc["corr_correct"] += int(ok)
+            acc["corr_gt_assignment_agree"] += int(j == gt_match.get(r))
+            acc["corr_generator_agree"] += int(
+                target_of_initial.get(initial.objects[j].id) == target.objects[r].id
+            )
+            acc["corr_true_rotation_rad"].append(float(true_angle[r, j]))
 
 
 def evaluate_perception(
@@ -171,9 +191,12 @@ def evaluate_perception(
     from scl.training.data import noise_rng, noisy_observation
 
     paths = DatasetPaths(Path(data_dir))
-    n = len(sorted((Path(data_dir) / "scenes").glob("*.json")))
+    indices = sorted(int(p.stem) for p in (Path(data_dir) / "scenes").glob("*.json"))
+    if not indices:
+        raise DatasetError(f"{data_dir}: no scenes (not a dataset folder?)")
     if limit is not None:
-        n = min(n, limit)
+        indices = indices[:limit]
+    n = len(indices)
     acc: dict[str, Any] = {
         "objects_seen": 0,
         "objects_in_scene": 0,
@@ -203,7 +226,7 @@ def evaluate_perception(
 
         bar = tqdm(total=n, unit="scene", desc="evaluate", file=sys.stderr)
     t_start = time.perf_counter()
-    for index in range(n):
+    for index in indices:
         rec = read_record(paths, index)
         dets: dict[str, tuple[dict[int, DetectedObject], list[DetectedObject]]] = {}
         for which, scene, obs in (
@@ -291,7 +314,7 @@ def add_evaluate_parser(sub) -> None:
     ev.add_argument("--data", required=True, help="held-out dataset folder")
     ev.add_argument("--weights", default=None, help="folder with segmenter/classifier weights")
     ev.add_argument("--limit", type=positive_int, default=None, help="first N scenes only")
-    ev.add_argument("--oracle", choices=("none", "masks", "full"), default="none")
+    ev.add_argument("--oracle", choices=("none", "masks", "classes", "full"), default="none")
     ev.add_argument("--noise-seed", type=int, default=EVAL_NOISE_SEED)
     ev.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads")
     ev.add_argument("--out", default=None, help="also write the summary JSON here")
@@ -304,7 +327,13 @@ def run_evaluate(args: argparse.Namespace) -> int:
 
     if args.threads:
         torch.set_num_threads(args.threads)
-    models = PerceptionModels.load(args.weights)
+    if args.oracle in ("classes", "full") and args.weights is None:
+        try:
+            models = PerceptionModels.load(None)
+        except PerceptionError:
+            models = PerceptionModels(None, None)
+    else:
+        models = PerceptionModels.load(args.weights)
     summary = evaluate_perception(
         Path(args.data),
         models,

@@ -9,8 +9,9 @@ penalty): the classifier sees unit-ball-normalised clouds and so cannot use abso
 the mesh fit can.
 
 Oracle modes, for ablations only (never the default): ``oracle="masks"`` replaces the segmenter by
-the simulator's instance masks; ``oracle="full"`` also takes classes and poses from the scene
-that was rendered (embeddings are still computed when a classifier is given).
+the simulator's instance masks; ``oracle="classes"`` also takes the classes from the scene that
+was rendered (so pose estimation is measured on its own); ``oracle="full"`` takes classes and
+poses from the scene (embeddings are still computed when a classifier is given).
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ from scl.perception.fusion import FusedCloud, FusionConfig, fuse_observation
 from scl.perception.pose import DepthView, PoseConfig, PoseEstimate, estimate_pose
 from scl.perception.segmentation import SegmentationConfig, segment_cloud
 
-OracleMode = Literal["none", "masks", "full"]
+OracleMode = Literal["none", "masks", "classes", "full"]
 
 SEGMENTER_FILE = "segmenter.safetensors"
 CLASSIFIER_FILE = "classifier.safetensors"
@@ -182,14 +183,14 @@ def perceive_detailed(
 ) -> PerceptionResult:
     """:func:`perceive` with the fused cloud, segments and timings (see the module docstring)."""
     cfg = config or PerceptionConfig()
-    if oracle not in ("none", "masks", "full"):
+    if oracle not in ("none", "masks", "classes", "full"):
         raise ValueError(f"unknown oracle mode {oracle!r}")
-    if oracle == "full" and scene is None:
-        raise PerceptionError("oracle='full' needs the rendered scene (ground-truth poses)")
+    if oracle in ("classes", "full") and scene is None:
+        raise PerceptionError(f"oracle={oracle!r} needs the rendered scene (ground truth)")
     if oracle == "none" and models.segmenter is None:
         raise PerceptionError("perception needs a segmenter (or an oracle mode)")
-    if oracle != "full" and models.classifier is None:
-        raise PerceptionError("perception needs a classifier (or oracle='full')")
+    if oracle in ("none", "masks") and models.classifier is None:
+        raise PerceptionError("perception needs a classifier (or oracle='classes'/'full')")
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     cloud = fuse_observation(observation, cfg.fusion)
@@ -229,7 +230,7 @@ def perceive_detailed(
         probs = np.zeros((len(clouds), 8))
         embs = np.zeros((len(clouds), 256), dtype=np.float32)
     gt = {o.id: o for o in scene.objects} if scene is not None else {}
-    if oracle == "full":
+    if oracle in ("classes", "full"):
         for k, oid in enumerate(source_ids):
             probs[k] = np.eye(8)[gt[oid].class_index]
     timings["classification"] = time.perf_counter() - t2

@@ -148,6 +148,35 @@ class DepthView:
         return tuple(out)
 
 
+def free_space_violation_batch(
+    points_world: NDArray[np.float64],
+    normals_world: NDArray[np.float64],
+    views: tuple[DepthView, ...],
+    margin_m: float,
+) -> NDArray[np.float64]:
+    """Share of violating model points per hypothesis: ``points_world``/``normals_world`` are
+    ``(H, S, 3)``; see :func:`free_space_violation`. Hypotheses with nothing checked get 0."""
+    h = points_world.shape[0]
+    bad = np.zeros(h)
+    checked = np.zeros(h)
+    for view in views:
+        facing = ((view.eye_world - points_world) * normals_world).sum(axis=2) > 0
+        R, t = view.T_camera_world[:3, :3], view.T_camera_world[:3, 3]
+        pc = points_world @ R.T + t
+        z = pc[..., 2]
+        ok = facing & (z > 1e-3)
+        zs = np.where(ok, z, 1.0)
+        u = np.rint(view.K[0, 0] * pc[..., 0] / zs + view.K[0, 2]).astype(np.intp)
+        v = np.rint(view.K[1, 1] * pc[..., 1] / zs + view.K[1, 2]).astype(np.intp)
+        hh, ww = view.depth_m.shape
+        ok &= (u >= 0) & (u < ww) & (v >= 0) & (v < hh)
+        d = view.depth_m[np.clip(v, 0, hh - 1), np.clip(u, 0, ww - 1)]
+        ok &= d > 0
+        checked += ok.sum(axis=1)
+        bad += (ok & (d > z + margin_m)).sum(axis=1)
+    return np.where(checked > 0, bad / np.maximum(checked, 1), 0.0)
+
+
 def free_space_violation(
     points_world: NDArray[np.float64],
     normals_world: NDArray[np.float64],
@@ -197,6 +226,7 @@ class PoseConfig:
         free_space_weight: score penalty per unit share of violating model points.
         table_penalty_per_m: score penalty per metre the model sinks below the table.
         free_space_samples: model points used for the free-space check.
+        coarse_free_space_samples: the same, when ranking coarse hypotheses.
         seed: seed of the point subsampling.
     """
 
@@ -206,7 +236,7 @@ class PoseConfig:
     refine_top: int = 4
     refine_points: int = 500
     refine_iterations: int = 12
-    gate_start_m: float = 0.012
+    gate_start_m: float = 0.02
     gate_end_m: float = 0.003
     inlier_m: float = 0.0025
     damping: float = 1e-6
@@ -214,6 +244,7 @@ class PoseConfig:
     free_space_weight: float = 1.0
     table_penalty_per_m: float = 100.0
     free_space_samples: int = 400
+    coarse_free_space_samples: int = 150
     seed: int = 0
 
 
@@ -243,6 +274,7 @@ def _rot_z(angle: float) -> NDArray[np.float64]:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+@lru_cache(maxsize=64)
 def initial_rotations(class_index: int, yaw_steps: int) -> NDArray[np.float64]:
     """``(H, 3, 3)`` candidate ``R_world_object``: resting orientations × yaw grid, de-duplicated
     under the class's (finite) symmetry group."""
@@ -267,7 +299,9 @@ def initial_rotations(class_index: int, yaw_steps: int) -> NDArray[np.float64]:
                     break
             if not duplicate:
                 kept.append(R)
-    return np.asarray(kept)
+    out = np.asarray(kept)
+    out.setflags(write=False)
+    return out
 
 
 def _skew_exp(omega: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -294,12 +328,13 @@ def _correspond(
 ) -> tuple[NDArray, NDArray, NDArray]:
     """Per hypothesis and point: world model point ``q`` (H, M, 3), world normal ``n``, and the
     point in the object frame (H, M, 3)."""
-    local = np.einsum("hji,hmj->hmi", batch.R, points[None] - batch.t[:, None, :])
+    local = np.matmul(points[None] - batch.t[:, None, :], batch.R)  # R^T (p - t), row form
     idx = surface.lookup(local)
     q_obj = surface.points_object[idx]
     n_obj = surface.normals_object[idx]
-    q = np.einsum("hij,hmj->hmi", batch.R, q_obj) + batch.t[:, None, :]
-    n = np.einsum("hij,hmj->hmi", batch.R, n_obj)
+    Rt = batch.R.transpose(0, 2, 1)
+    q = np.matmul(q_obj, Rt) + batch.t[:, None, :]
+    n = np.matmul(n_obj, Rt)
     return q, n, local - q_obj
 
 
@@ -320,16 +355,18 @@ def _icp(
         frac = it / max(iterations - 1, 1)
         gate = gate_start_m * (gate_end_m / gate_start_m) ** frac
         q, n, _ = _correspond(surface, batch, points)
-        r = np.einsum("hmi,hmi->hm", n, points[None] - q)
-        dist = np.linalg.norm(points[None] - q, axis=2)
-        visible = np.einsum("hmi,mi->hm", n, view_dirs) > 0.0
+        d = points[None] - q
+        r = (n * d).sum(axis=2)
+        dist = np.sqrt((d * d).sum(axis=2))
+        visible = (n * view_dirs[None]).sum(axis=2) > 0.0
         w = (visible & (dist < gate)).astype(np.float64)
         # Huber-like down-weighting of large normal residuals inside the gate.
         scale = max(gate / 3.0, 5e-4)
         w *= 1.0 / np.maximum(1.0, np.abs(r) / scale)
         J = np.concatenate([np.cross(p[None], n), n], axis=2)  # (H, M, 6)
-        A = np.einsum("hm,hmi,hmj->hij", w, J, J)
-        b = np.einsum("hm,hmi,hm->hi", w, J, r)
+        Jw = J * w[..., None]
+        A = np.matmul(Jw.transpose(0, 2, 1), J)
+        b = (Jw * r[..., None]).sum(axis=1)
         lam = damping * np.trace(A, axis1=1, axis2=2)[:, None, None] + 1e-12
         A = A + lam * np.eye(6)[None]
         x = np.linalg.solve(A, b[..., None])[..., 0]
@@ -347,8 +384,8 @@ def _fit_stats(
     distance from the nearest sample's tangent plane, with slack for the sample spacing)."""
     q, n, _ = _correspond(surface, batch, points)
     d = points[None] - q
-    r_n = np.einsum("hmi,hmi->hm", n, d)
-    r_t = np.sqrt(np.maximum(np.einsum("hmi,hmi->hm", d, d) - r_n**2, 0.0))
+    r_n = (n * d).sum(axis=2)
+    r_t = np.sqrt(np.maximum((d * d).sum(axis=2) - r_n**2, 0.0))
     slack = surface.sample_spacing_m + surface.cell_m
     dist = np.sqrt(r_n**2 + np.maximum(r_t - slack, 0.0) ** 2)
     inl = dist < inlier_m
@@ -434,13 +471,24 @@ def estimate_pose(
             return np.arange(len(points_world))
         return np.sort(rng.choice(len(points_world), size=count, replace=False))
 
+    # Two translations per rotation: (a) the segmenter's centre, or the centroid pushed away
+    # from the cameras; (b) the observed centroid matched to the centroid of the model's
+    # camera-facing half in that rotation (what a partial view shows of it).
+    mean_dir = view_dirs_world.mean(axis=0)
+    mean_dir /= max(np.linalg.norm(mean_dir), 1e-12)
+    centroid = points_world.mean(axis=0)
     if center_hint_world is not None:
-        t0 = np.asarray(center_hint_world, dtype=np.float64).reshape(3)
+        t_a = np.asarray(center_hint_world, dtype=np.float64).reshape(3)
     else:
-        mean_dir = view_dirs_world.mean(axis=0)
-        mean_dir /= max(np.linalg.norm(mean_dir), 1e-12)
-        t0 = points_world.mean(axis=0) - mean_dir * (surface.extent_m.min() / 3.0)
-    batch = _Batch(rotations.copy(), np.repeat(t0[None], h, axis=0))
+        t_a = centroid - mean_dir * (surface.extent_m.min() / 3.0)
+    facing = (rotations @ surface.normals_object.T).transpose(0, 2, 1) @ mean_dir > 0.1
+    counts = np.maximum(facing.sum(axis=1, keepdims=True), 1)
+    vis_obj = (facing[..., None] * surface.points_object[None]).sum(axis=1) / counts
+    t_b = centroid - np.einsum("hij,hj->hi", rotations, vis_obj)
+    batch = _Batch(
+        np.concatenate([rotations, rotations]),
+        np.concatenate([np.repeat(t_a[None], h, axis=0), t_b]),
+    )
 
     # Coarse stage: every hypothesis on a small subsample.
     idx = subsample(cfg.coarse_points)
@@ -455,7 +503,18 @@ def estimate_pose(
         cfg.damping,
     )
     frac, _ = _fit_stats(surface, batch, points_world[idx], cfg.inlier_m * 1.5)
-    top = _distinct_best(batch, frac, class_index, cfg.refine_top)
+    coarse_score = frac.copy()
+    if views:
+        # Free space already matters here: a hypothesis that fits the seen points but puts
+        # material where the cameras saw through must not crowd out the right one.
+        k = np.linspace(0, len(surface.points_object) - 1, cfg.coarse_free_space_samples)
+        k = k.astype(np.intp)
+        ms, mn = surface.points_object[k], surface.normals_object[k]
+        mw = np.matmul(ms[None], batch.R.transpose(0, 2, 1)) + batch.t[:, None, :]
+        nw = np.matmul(mn[None], batch.R.transpose(0, 2, 1))
+        viol = free_space_violation_batch(mw, nw, views, cfg.free_space_margin_m)
+        coarse_score -= cfg.free_space_weight * viol
+    top = _distinct_best(batch, coarse_score, class_index, cfg.refine_top)
 
     # Refinement of the best few on more points.
     idx = subsample(cfg.refine_points)
