@@ -5,6 +5,7 @@ Usage:
                  [--workers 2] [--split train|val|test] [--no-initial] [--no-observations]
     scl train segmenter|classifier --data DIR [--data DIR2] [--val DIR] --out FILE.safetensors
     scl evaluate-perception --data DIR [--weights DIR] [--oracle none|masks|full] [--json]
+    scl render --scene target.json --out capture/ [--noise] [--resolution 512]
     scl demo [--out scl-demo] [--seed 0]
 """
 
@@ -77,6 +78,33 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_render(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from scl.core.capture import write_capture
+    from scl.core.scene import read_scene
+    from scl.sim.camera import DepthNoise, default_rig
+    from scl.sim.world import World
+
+    scene = read_scene(args.scene)
+    center = (
+        tuple(scene.meta.get("staging_center_xy", (0.0, 0.0)))
+        if args.center is None
+        else args.center
+    )
+    noise = DepthNoise.default() if args.noise else None
+    with World() as world:
+        world.spawn_scene(scene)
+        obs = world.observe(
+            default_rig(center, resolution=args.resolution),
+            rng=np.random.default_rng(args.seed),
+            noise=noise,
+        )
+    out = write_capture(obs, args.out, depth_format=args.depth_format, overwrite=args.overwrite)
+    print(f"{out}: {len(obs.frames)} cameras, {args.resolution}x{args.resolution}")
+    return 0
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from scl.demo import run_demo
 
@@ -114,6 +142,26 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_train_parser(sub)
     add_evaluate_parser(sub)
+
+    render = sub.add_parser(
+        "render", help="render a scene file with the camera rig into a capture folder (§4)"
+    )
+    render.add_argument("--scene", required=True, help="scene file (scl.scene/1)")
+    render.add_argument("--out", required=True, help="capture folder to write")
+    render.add_argument("--resolution", type=positive_int, default=512)
+    render.add_argument(
+        "--center",
+        type=float,
+        nargs=2,
+        default=None,
+        metavar=("X", "Y"),
+        help="rig centre (m); default: the scene's staging centre if it has one, else 0 0",
+    )
+    render.add_argument("--noise", action="store_true", help="apply the default depth noise")
+    render.add_argument("--seed", type=int, default=0, help="noise seed")
+    render.add_argument("--depth-format", choices=("png", "npy"), default="png")
+    render.add_argument("--overwrite", action="store_true", help="replace camera_* folders")
+    render.set_defaults(func=_cmd_render)
 
     demo = sub.add_parser("demo", help="generate a scene and run the pipeline; write a report")
     demo.add_argument("--out", default="scl-demo", help="report folder")

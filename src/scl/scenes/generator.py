@@ -55,7 +55,8 @@ class GeneratorConfig:
         objects: inclusive range of the number of objects in a scene.
         levels: inclusive range of the number of levels K (levels 0 … K−1).
         bounds_half_m: level-0 objects lie in [−b, b]²; ``None`` scales b with the level-0 count
-            (0.10 m, the facts file's bounds, up to 5 base objects; growing to 0.17 m).
+            (0.10 m, the facts file's bounds, up to 5 base objects; growing to 0.13 m, which
+            the side cameras still see: denser big scenes, as in the paper's occluded buckets).
         level_caps: the paper's L_i (max objects per level); ``None`` splits the sampled object
             count over the levels in proportion K, K−1, …, 1.
         level0_clearance_m: level-0 objects keep this FCL distance apart (facts file: 0.02 m).
@@ -254,7 +255,7 @@ class StructureGenerator:
     def _bounds(self, count: int) -> float:
         if self.config.bounds_half_m is not None:
             return self.config.bounds_half_m
-        return float(np.clip(0.10 * math.sqrt(max(count, 5) / 5.0), 0.10, 0.17))
+        return float(np.clip(0.10 * math.sqrt(max(count, 5) / 5.0), 0.10, 0.13))
 
     def _place_level0(self, rng: np.random.Generator, attempt: _Attempt, count: int) -> None:
         cfg = self.config

@@ -1,0 +1,55 @@
+import subprocess
+import sys
+
+import numpy as np
+
+from scl.cli import main
+from scl.core.capture import read_capture
+from scl.core.scene import write_scene
+from scl.scenes.generator import GeneratorConfig, StructureGenerator
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", "scl.cli", *args], capture_output=True, text=True)
+
+
+def test_every_command_has_help():
+    for cmd in ("generate", "render", "demo"):
+        result = run(cmd, "--help")
+        assert result.returncode == 0 and "usage" in result.stdout
+
+
+def test_render_writes_a_capture_folder_that_reads_back(tmp_path):
+    with StructureGenerator(GeneratorConfig(objects=(4, 5), levels=(2, 2))) as gen:
+        scene = gen.generate(0).scene
+    write_scene(scene, tmp_path / "s.json")
+    out = tmp_path / "capture"
+    args = ["render", "--scene", str(tmp_path / "s.json"), "--out", str(out), "--resolution", "64"]
+    assert main(args) == 0
+    obs = read_capture(out)
+    assert len(obs.frames) == 3
+    ids = np.unique(np.concatenate([f.instance_ids.ravel() for f in obs.frames]))
+    assert set(scene.ids) <= set(ids.tolist())
+    # A second render into the same folder is refused without --overwrite; nothing is lost.
+    before = (out / "camera_0" / "color.png").read_bytes()
+    assert main(args) == 1
+    assert (out / "camera_0" / "color.png").read_bytes() == before
+    assert main([*args, "--overwrite", "--noise"]) == 0
+
+
+def test_render_of_a_malformed_scene_is_a_one_line_error(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"format": "scl.scene/1", "objects": [{"id": 0, "shape": "blob"}]}')
+    result = run("render", "--scene", str(bad), "--out", str(tmp_path / "c"))
+    assert result.returncode == 1
+    lines = [ln for ln in result.stderr.splitlines() if "pybullet build" not in ln]
+    assert lines == [f"scl render: error: {bad}: objects[0].shape: unknown shape 'blob'"]
+    assert not (tmp_path / "c").exists()
+
+
+def test_demo_writes_a_report(tmp_path):
+    result = run("demo", "--out", str(tmp_path / "demo"), "--seed", "1")
+    assert result.returncode == 0, result.stderr
+    for name in ("index.html", "target_cameras.png", "initial_cameras.png", "target.json"):
+        assert (tmp_path / "demo" / name).exists()
+    assert "objects" in result.stdout
