@@ -106,3 +106,12 @@ def test_level0_respects_bounds_and_clearance(generated):
                 assert max(abs(o.pose.position[0]), abs(o.pose.position[1])) <= 0.1 + 0.003
     assert math.isclose(GeneratorConfig().level0_clearance_m, 0.02)
     assert np.isfinite([o.pose.position for o in generated[0].scene.objects]).all()
+
+
+def test_level_caps_are_validated_and_respected():
+    with pytest.raises(ValueError, match="level caps"):
+        GeneratorConfig(levels=(3, 3), level_caps=(4, 2))
+    config = GeneratorConfig(objects=(6, 6), levels=(3, 3), level_caps=(3, 2, 1))
+    with StructureGenerator(config) as gen:
+        scene = gen.generate(2).scene
+    assert sorted(scene.meta["placed_levels"]) == [0, 0, 0, 1, 1, 2]

@@ -12,7 +12,7 @@ import numpy as np
 import trimesh
 from numpy.typing import NDArray
 
-from scl.core.geometry import matrix_to_quat, quat_to_matrix
+from scl.core.geometry import matrix_to_quat
 from scl.core.scene import SHAPE_NAMES
 from scl.objects import shapes
 from scl.objects.symmetry import SYMMETRIES, SymmetryGroup
@@ -255,8 +255,3 @@ def _rested_geometry(shape: str, orientation: str, samples: int) -> RestedGeomet
     geo = RestedGeometry(-lo[2], hi[2], hi - lo, top, bottom, top_area, bottom_area)
     _RESTED_CACHE[key] = geo
     return geo
-
-
-def rotation_of(q_xyzw: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Convenience alias used by placement code."""
-    return quat_to_matrix(q_xyzw)

@@ -109,8 +109,11 @@ class GeneratorConfig:
             raise ValueError(f"levels range {klo}-{khi} must satisfy 1 <= A <= B")
         if klo > hi:
             raise ValueError(f"{klo} levels need at least {klo} objects, range is {lo}-{hi}")
-        if self.level_caps is not None and any(c < 1 for c in self.level_caps):
-            raise ValueError("level caps must be >= 1")
+        if self.level_caps is not None:
+            if any(c < 1 for c in self.level_caps):
+                raise ValueError("level caps must be >= 1")
+            if len(self.level_caps) < khi:
+                raise ValueError(f"{len(self.level_caps)} level caps given for up to {khi} levels")
 
 
 @dataclass(frozen=True)
@@ -212,7 +215,7 @@ class StructureGenerator:
             caps = tuple(caps[:num_levels])
             built = self._build(rng, caps, num_levels)
             total = len(built.placements)
-            reached = 1 + max(p.level for p in built.placements)
+            reached = 1 + max((p.level for p in built.placements), default=-1)
             if reached < num_levels:
                 rejections["too_few_levels"] += 1
                 continue

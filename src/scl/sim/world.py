@@ -6,8 +6,7 @@ one process (and one per worker process). The table is the plane z = 0 (CONTRACT
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -136,9 +135,6 @@ class World:
         """Spawn every object of ``scene``; returns object id → body id."""
         for spec in scene.objects:
             self.spawn_object(spec)
-        return self.body_to_object_inverse()
-
-    def body_to_object_inverse(self) -> dict[int, int]:
         return {oid: o.body_id for oid, o in self.objects.items()}
 
     def body_to_object(self) -> dict[int, int]:
@@ -204,29 +200,3 @@ class World:
     def scene(self, base: SceneSpec) -> SceneSpec:
         """``base`` with every spawned object's pose replaced by its current pose."""
         return base.with_poses(self.poses())
-
-
-@contextmanager
-def world_with(scene: SceneSpec, gui: bool = False) -> Iterator[World]:
-    """A world holding ``scene``, closed on exit."""
-    world = World(gui=gui)
-    try:
-        world.spawn_scene(scene)
-        yield world
-    finally:
-        world.close()
-
-
-def poses_close(
-    a: Mapping[int, Pose], b: Mapping[int, Pose], position_tol_m: float, orientation_tol: float
-) -> bool:
-    """Whether every object moved at most the given position / orientation distance."""
-    from scl.core.geometry import quat_distance
-
-    for oid, pa in a.items():
-        pb = b[oid]
-        if np.linalg.norm(pa.position_array - pb.position_array) > position_tol_m:
-            return False
-        if quat_distance(pa.orientation_array, pb.orientation_array) > orientation_tol:
-            return False
-    return True
