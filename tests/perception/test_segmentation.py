@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from scl.models.pointnet2 import PointNet2SegmenterConfig
 from scl.perception.fusion import fuse_observation
 from scl.perception.metrics import match_instances
 from scl.perception.segmentation import (
@@ -50,6 +51,7 @@ class _PerfectSegmenter(torch.nn.Module):
     def __init__(self, cloud, scene):
         super().__init__()
         self.w = torch.nn.Parameter(torch.zeros(1))
+        self.config = PointNet2SegmenterConfig.light()  # geometry only
         self.cloud, self.scene = cloud, scene
 
     def forward(self, pos, x=None, batch=None, generator=None):

@@ -33,6 +33,7 @@ def tiny_cache(tmp_path_factory):
                 cloud.object_ids,
                 scene,
                 f"{seed}/target",
+                cloud.colors,
             )
         )
     path = tmp_path_factory.mktemp("cache") / "c.npz"
@@ -59,6 +60,7 @@ def test_segmenter_trains_checkpoints_and_resumes(tiny_cache, tmp_path):
     assert 0.0 <= metrics["val_recovery_iou50"] <= 1.0
     model = load_model(out)
     assert isinstance(model, PointNet2Segmenter)
+    assert model.config.in_channels == 3  # RGB input by default
     meta = load_metadata(out)
     assert meta["extra"]["train_config"]["num_points"] == 256
     # Resume: a longer run continues from step 2.
@@ -80,6 +82,15 @@ def test_segmenter_training_is_seeded(tiny_cache, tmp_path):
 
     a, b = run("a"), run("b")
     assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_geometry_only_segmenter_trains_without_colours(tiny_cache, tmp_path):
+    out = tmp_path / "xyz.safetensors"
+    loop = LoopConfig(steps=1, batch_size=1, eval_every=1)
+    train_segmenter(
+        [tiny_cache], None, out, SegmenterTrainConfig(loop=loop, num_points=128, color=False)
+    )
+    assert load_model(out).config.in_channels == 0
 
 
 def test_classifier_trains(tiny_cache, tmp_path):
@@ -133,7 +144,7 @@ def test_train_cli_builds_cache_and_trains(tmp_path):
             "--quiet",
         ]
     )
-    assert rc == 0 and out.exists() and (data / "cache" / "perception-seed0.npz").exists()
+    assert rc == 0 and out.exists() and (data / "cache" / "perception-v2-seed0.npz").exists()
 
 
 def test_train_cli_rejects_bad_input(tmp_path, capsys):

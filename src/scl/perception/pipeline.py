@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 from typing import Literal
@@ -35,6 +35,7 @@ from scl.models.pointnet2 import PointNet2Classifier, PointNet2Segmenter, normal
 from scl.perception.errors import PerceptionError
 from scl.perception.fusion import FusedCloud, FusionConfig, fuse_observation
 from scl.perception.pose import DepthView, PoseConfig, PoseEstimate, estimate_pose
+from scl.perception.refine import Hypothesis, RefineConfig, refine_instances
 from scl.perception.segmentation import SegmentationConfig, segment_cloud
 
 OracleMode = Literal["none", "masks", "classes", "full"]
@@ -81,6 +82,10 @@ class PerceptionConfig:
             not certain (at most ``max_candidates``).
         class_prior_weight: weight of ``-log p(class)`` against the pose-fit score when several
             classes are fitted.
+        refit_all_classes_below: when the best candidate explains less than this share of
+            the points, every class is fitted.
+        refine: instance refinement by model fitting (:mod:`scl.perception.refine`); ``None``
+            keeps the segmenter's instances as they are.
         min_points: segments with fewer points are ignored.
         seed: seeds every sampling step.
     """
@@ -92,7 +97,9 @@ class PerceptionConfig:
     candidate_probability: float = 0.05
     max_candidates: int = 3
     class_prior_weight: float = 0.02
+    refit_all_classes_below: float = 0.85
     min_points: int = 15
+    refine: RefineConfig | None = field(default_factory=RefineConfig)
     seed: int = 0
 
 
@@ -219,16 +226,9 @@ def perceive_detailed(
     seg_votes = [seg_votes[k] for k in keep]
     source_ids = [source_ids[k] for k in keep]
     timings["segmentation"] = time.perf_counter() - t1
-    if not segments:
-        warnings.warn("perception found no objects in the observation", UserWarning, stacklevel=2)
 
     t2 = time.perf_counter()
-    clouds = [cloud.points_world[s] for s in segments]
-    if models.classifier is not None:
-        probs, embs = classify_segments(models.classifier, clouds, cfg.classifier_points, cfg.seed)
-    else:
-        probs = np.zeros((len(clouds), 8))
-        embs = np.zeros((len(clouds), 256), dtype=np.float32)
+    probs, embs = _classify(models, cloud, segments, cfg)
     gt = {o.id: o for o in scene.objects} if scene is not None else {}
     if oracle in ("classes", "full"):
         for k, oid in enumerate(source_ids):
@@ -238,56 +238,178 @@ def perceive_detailed(
     t3 = time.perf_counter()
     views = DepthView.from_observation(observation)
     objects: list[DetectedObject] = []
-    for k, idx in enumerate(segments):
-        pts = cloud.points_world[idx]
-        dirs = cloud.view_dirs_world[idx]
-        p = probs[k]
-        if oracle == "full":
+    if oracle == "full":
+        for k, idx in enumerate(segments):
             o = gt[source_ids[k]]
-            fit = None
-            cls_k, pose, conf = o.class_index, o.pose, 1.0
-        else:
-            order = np.argsort(-p)
-            cands = [int(order[0])] + [
-                int(c) for c in order[1 : cfg.max_candidates] if p[c] >= cfg.candidate_probability
-            ]
-            best: tuple[float, int, PoseEstimate] | None = None
-            for c in cands:
-                est = estimate_pose(
-                    pts,
-                    dirs,
-                    c,
-                    views=views,
-                    center_hint_world=centres[k],
-                    config=PoseConfig(**{**cfg.pose.__dict__, "seed": cfg.seed + k}),
+            objects.append(
+                _detected(
+                    len(objects),
+                    cloud,
+                    idx,
+                    o.class_index,
+                    probs[k],
+                    embs[k],
+                    o.pose,
+                    1.0,
+                    None,
+                    None,
+                    source_ids[k],
+                    None,
                 )
-                value = est.score + cfg.class_prior_weight * float(np.log(max(p[c], 1e-9)))
-                if best is None or value > best[0]:
-                    best = (value, c, est)
-            assert best is not None
-            _, cls_k, fit = best
-            pose = fit.pose
-            conf = float(np.clip(p[cls_k], 0, 1) * np.clip(fit.score, 0, 1))
-        center = centres[k] if centres[k] is not None else pose.position_array
+            )
+        timings["pose"] = time.perf_counter() - t3
+        timings["total"] = time.perf_counter() - t0
+        return PerceptionResult(objects, cloud, segments, timings)
+
+    hyps = [
+        _fit_hypothesis(cloud, idx, probs[k], centres[k], views, cfg, cfg.seed + k)
+        for k, idx in enumerate(segments)
+    ]
+    timings["pose"] = time.perf_counter() - t3
+    t4 = time.perf_counter()
+    if oracle == "none" and cfg.refine is not None:
+        counter = [len(hyps)]
+
+        def fit_new(idx: NDArray[np.intp], hint: NDArray[np.float64] | None) -> Hypothesis:
+            p_new, _ = _classify(models, cloud, [idx], cfg)
+            counter[0] += 1
+            return _fit_hypothesis(cloud, idx, p_new[0], hint, views, cfg, cfg.seed + counter[0])
+
+        hyps = refine_instances(cloud, hyps, fit_new, views, cfg.pose, cfg.refine)
+        # Final point sets: classify again (embeddings of what each object really owns) and let
+        # a confident change of mind be tested against the fit.
+        probs, embs = _classify(models, cloud, [h.indices for h in hyps], cfg)
+        for k, h in enumerate(hyps):
+            top = int(np.argmax(probs[k]))
+            if top != h.class_index and probs[k][top] >= 0.5:
+                alt = _fit_hypothesis(
+                    cloud,
+                    h.indices,
+                    probs[k],
+                    h.center_hint_world,
+                    views,
+                    cfg,
+                    cfg.seed + k,
+                    classes=[top],
+                )
+                if _value(alt, probs[k], cfg) > _value(h, probs[k], cfg):
+                    hyps[k] = alt
+    timings["refine"] = time.perf_counter() - t4
+    for k, h in enumerate(hyps):
+        p = probs[k]
+        conf = float(np.clip(p[h.class_index], 0, 1) * np.clip(h.fit.score, 0, 1))
+        vote = None
+        if oracle == "none" and k < len(seg_votes) and cfg.refine is None:
+            vote = seg_votes[k]
         objects.append(
-            DetectedObject(
-                index=len(objects),
-                points_world=pts,
-                class_index=int(cls_k),
-                class_probabilities=p,
-                embedding=embs[k],
-                pose=pose,
-                T_world_object=pose.as_matrix(),
-                confidence=conf,
-                center_world=np.asarray(center, dtype=np.float64),
-                pose_fit=fit,
-                source_object_id=source_ids[k],
-                segmenter_class_votes=seg_votes[k],
+            _detected(
+                len(objects),
+                cloud,
+                h.indices,
+                h.class_index,
+                p,
+                embs[k],
+                h.fit.pose,
+                conf,
+                h.fit,
+                h.center_hint_world,
+                _majority_id(cloud, h.indices),
+                vote,
             )
         )
-    timings["pose"] = time.perf_counter() - t3
     timings["total"] = time.perf_counter() - t0
-    return PerceptionResult(objects, cloud, segments, timings)
+    if not objects:
+        warnings.warn("perception found no objects in the observation", UserWarning, stacklevel=2)
+    return PerceptionResult(objects, cloud, [h.indices for h in hyps], timings)
+
+
+def _classify(
+    models: PerceptionModels,
+    cloud: FusedCloud,
+    segments: list[NDArray[np.intp]],
+    cfg: PerceptionConfig,
+) -> tuple[NDArray[np.float64], NDArray[np.float32]]:
+    if models.classifier is None:
+        return np.zeros((len(segments), 8)), np.zeros((len(segments), 256), dtype=np.float32)
+    return classify_segments(
+        models.classifier,
+        [cloud.points_world[s] for s in segments],
+        cfg.classifier_points,
+        cfg.seed,
+    )
+
+
+def _value(h: Hypothesis, p: NDArray[np.float64], cfg: PerceptionConfig) -> float:
+    """Fit score plus the (weighted) log-probability of the hypothesis' class."""
+    return h.fit.score + cfg.class_prior_weight * float(np.log(max(p[h.class_index], 1e-9)))
+
+
+def _fit_hypothesis(
+    cloud: FusedCloud,
+    idx: NDArray[np.intp],
+    p: NDArray[np.float64],
+    centre: NDArray[np.float64] | None,
+    views: tuple[DepthView, ...],
+    cfg: PerceptionConfig,
+    seed: int,
+    classes: list[int] | None = None,
+) -> Hypothesis:
+    """Fit the candidate classes (the classifier's likely ones; all of them when none fits
+    well) and keep the best by fit score plus class prior."""
+    pts = cloud.points_world[idx]
+    dirs = cloud.view_dirs_world[idx]
+    pose_cfg = replace(cfg.pose, seed=seed)
+    if classes is None:
+        order = np.argsort(-p)
+        classes = [int(order[0])] + [
+            int(c) for c in order[1 : cfg.max_candidates] if p[c] >= cfg.candidate_probability
+        ]
+    tried: dict[int, Hypothesis] = {}
+
+    def attempt(cands: list[int], anchored: bool) -> None:
+        for c in cands:
+            est = estimate_pose(
+                pts,
+                dirs,
+                c,
+                views=views,
+                center_hint_world=centre,
+                config=pose_cfg,
+                anchored_seeds=anchored,
+            )
+            h = Hypothesis(idx, c, p, est, centre)
+            if c not in tried or _value(h, p, cfg) > _value(tried[c], p, cfg):
+                tried[c] = h
+
+    attempt(classes, False)
+    best = max(tried.values(), key=lambda h: _value(h, p, cfg))
+    if best.fit.inlier_fraction < cfg.refit_all_classes_below:
+        # A poor fit: the segment may hold two objects (fit one fully: anchored seeds) or be
+        # of a class the classifier did not consider likely.
+        attempt(classes, True)
+        best = max(tried.values(), key=lambda h: _value(h, p, cfg))
+    if best.fit.inlier_fraction < cfg.refit_all_classes_below:
+        attempt([c for c in range(8) if c not in classes], True)
+        best = max(tried.values(), key=lambda h: _value(h, p, cfg))
+    return best
+
+
+def _detected(index, cloud, idx, cls, p, emb, pose, conf, fit, centre, source, votes):
+    center = centre if centre is not None else pose.position_array
+    return DetectedObject(
+        index=index,
+        points_world=cloud.points_world[idx],
+        class_index=int(cls),
+        class_probabilities=p,
+        embedding=emb,
+        pose=pose,
+        T_world_object=pose.as_matrix(),
+        confidence=conf,
+        center_world=np.asarray(center, dtype=np.float64),
+        pose_fit=fit,
+        source_object_id=source,
+        segmenter_class_votes=votes,
+    )
 
 
 def perceive(

@@ -444,6 +444,7 @@ def estimate_pose(
     views: tuple[DepthView, ...] = (),
     center_hint_world: NDArray[np.float64] | None = None,
     config: PoseConfig | None = None,
+    anchored_seeds: bool = False,
 ) -> PoseEstimate:
     """Estimate the pose of one segmented object (see the module docstring).
 
@@ -455,6 +456,10 @@ def estimate_pose(
         center_hint_world: optional (3,) estimate of the object-frame origin (e.g. from the
             segmenter's centre offsets); the translation initialisation otherwise.
         config: knobs; ``config.seed`` drives the point subsampling.
+        anchored_seeds: also seed translations that put the model's lowest / highest point and
+            its two ends along the points' main horizontal axis at the points' extremes — for
+            segments that may hold more than one object (a fit should explain one of them
+            fully, not straddle both).
     """
     cfg = config or PoseConfig()
     points_world = np.asarray(points_world, dtype=np.float64)
@@ -485,10 +490,28 @@ def estimate_pose(
     counts = np.maximum(facing.sum(axis=1, keepdims=True), 1)
     vis_obj = (facing[..., None] * surface.points_object[None]).sum(axis=1) / counts
     t_b = centroid - np.einsum("hij,hj->hi", rotations, vis_obj)
-    batch = _Batch(
-        np.concatenate([rotations, rotations]),
-        np.concatenate([np.repeat(t_a[None], h, axis=0), t_b]),
-    )
+    seeds_R = [rotations, rotations]
+    seeds_t = [np.repeat(t_a[None], h, axis=0), t_b]
+    if anchored_seeds:
+        model_w = np.matmul(surface.points_object[None], rotations.transpose(0, 2, 1))  # (H,S,3)
+        xy = points_world[:, :2] - centroid[:2]
+        _, _, vt = np.linalg.svd(xy, full_matrices=False)
+        axis = np.array([vt[0, 0], vt[0, 1], 0.0])
+        for direction, sign in (
+            (np.array([0.0, 0.0, 1.0]), -1),
+            (np.array([0.0, 0.0, 1.0]), 1),
+            (axis, -1),
+            (axis, 1),
+        ):
+            proj_obs = points_world @ direction
+            proj_mod = model_w @ direction  # (H, S) before translation
+            if sign < 0:
+                shift = proj_obs.min() - (proj_mod.min(axis=1) + t_b @ direction)
+            else:
+                shift = proj_obs.max() - (proj_mod.max(axis=1) + t_b @ direction)
+            seeds_R.append(rotations)
+            seeds_t.append(t_b + shift[:, None] * direction[None])
+    batch = _Batch(np.concatenate(seeds_R), np.concatenate(seeds_t))
 
     # Coarse stage: every hypothesis on a small subsample.
     idx = subsample(cfg.coarse_points)
@@ -519,24 +542,40 @@ def estimate_pose(
     # Refinement of the best few on more points.
     idx = subsample(cfg.refine_points)
     fine = _Batch(batch.R[top].copy(), batch.t[top].copy())
-    _icp(
+    return _refine_and_score(
         surface,
         fine,
         points_world[idx],
         view_dirs_world[idx],
+        views,
+        cfg,
         cfg.refine_iterations,
         cfg.gate_start_m / 2.0,
-        cfg.gate_end_m,
-        cfg.damping,
+        hypotheses=h,
     )
-    frac, rmse = _fit_stats(surface, fine, points_world[idx], cfg.inlier_m)
 
-    # Scores: inliers minus free-space and table penalties.
+
+def _refine_and_score(
+    surface: ModelSurface,
+    fine: _Batch,
+    points: NDArray[np.float64],
+    dirs: NDArray[np.float64],
+    views: tuple[DepthView, ...],
+    cfg: PoseConfig,
+    iterations: int,
+    gate_start_m: float,
+    hypotheses: int,
+) -> PoseEstimate:
+    """ICP-refine a few hypotheses, score them (inliers − free-space and table penalties) and
+    return the best as a :class:`PoseEstimate`."""
+    class_index = surface.class_index
+    _icp(surface, fine, points, dirs, iterations, gate_start_m, cfg.gate_end_m, cfg.damping)
+    frac, rmse = _fit_stats(surface, fine, points, cfg.inlier_m)
     sample_idx = np.linspace(0, len(surface.points_object) - 1, cfg.free_space_samples)
     sample_idx = sample_idx.astype(np.intp)
     ms, mn = surface.points_object[sample_idx], surface.normals_object[sample_idx]
     scores, violations = [], []
-    for k in range(len(top)):
+    for k in range(len(fine.R)):
         mw = ms @ fine.R[k].T + fine.t[k]
         nw = mn @ fine.R[k].T
         viol = 0.0
@@ -551,14 +590,71 @@ def estimate_pose(
     shape = get_class(class_index).name
     q_canon = canonicalize_orientation(shape, q, np.array([0.0, 0.0, 0.0, 1.0]))
     pose = Pose.from_arrays(fine.t[best], q_canon)
-    T = pose.as_matrix()
     return PoseEstimate(
         class_index=class_index,
-        T_world_object=T,
+        T_world_object=pose.as_matrix(),
         pose=pose,
         score=float(scores[best]),
         inlier_fraction=float(frac[best]),
         rmse_m=float(rmse[best]),
         free_space_violation=float(violations[best]),
-        hypotheses=h,
+        hypotheses=hypotheses,
     )
+
+
+def refine_pose(
+    points_world: NDArray[np.float64],
+    view_dirs_world: NDArray[np.float64],
+    class_index: int,
+    T_world_object: NDArray[np.float64],
+    *,
+    views: tuple[DepthView, ...] = (),
+    config: PoseConfig | None = None,
+    iterations: int = 8,
+) -> PoseEstimate:
+    """Refine a known pose on (changed) points: local ICP only, no global search."""
+    cfg = config or PoseConfig()
+    points_world = np.asarray(points_world, dtype=np.float64)
+    if len(points_world) < 3:
+        raise ValueError("refine_pose needs at least 3 points")
+    rng = np.random.default_rng(cfg.seed)
+    idx = np.arange(len(points_world))
+    if len(idx) > cfg.refine_points:
+        idx = np.sort(rng.choice(len(idx), size=cfg.refine_points, replace=False))
+    T = np.asarray(T_world_object, dtype=np.float64)
+    batch = _Batch(T[None, :3, :3].copy(), T[None, :3, 3].copy())
+    return _refine_and_score(
+        model_surface(class_index),
+        batch,
+        points_world[idx],
+        np.asarray(view_dirs_world, dtype=np.float64)[idx],
+        views,
+        cfg,
+        iterations,
+        cfg.gate_end_m * 2.0,
+        hypotheses=1,
+    )
+
+
+def surface_distance(
+    class_index: int,
+    T_world_object: NDArray[np.float64],
+    points_world: NDArray[np.float64],
+    view_dirs_world: NDArray[np.float64] | None = None,
+) -> NDArray[np.float64]:
+    """Approximate distance (m) from each point to the posed class mesh; ``inf`` where the
+    nearest model surface faces away from the camera that saw the point (it could not have
+    been seen there)."""
+    surface = model_surface(class_index)
+    T = np.asarray(T_world_object, dtype=np.float64)
+    batch = _Batch(T[None, :3, :3], T[None, :3, 3])
+    q, n, _ = _correspond(surface, batch, np.asarray(points_world, dtype=np.float64))
+    d = points_world[None] - q
+    r_n = (n * d).sum(axis=2)
+    r_t = np.sqrt(np.maximum((d * d).sum(axis=2) - r_n**2, 0.0))
+    slack = surface.sample_spacing_m + surface.cell_m
+    dist = np.sqrt(r_n**2 + np.maximum(r_t - slack, 0.0) ** 2)[0]
+    if view_dirs_world is not None:
+        facing = (n[0] * view_dirs_world).sum(axis=1) > -0.2
+        dist = np.where(facing, dist, np.inf)
+    return dist

@@ -12,6 +12,7 @@ Pipeline (:func:`segment_cloud`):
 1. Sample a fixed number of points (``num_points``, seeded) from the fused cloud; normalise them
    to the network's scale: subtract the sample's horizontal centroid (z stays the height above
    the table) and divide by :data:`SCENE_SCALE_M`, so the PyG radii 0.2 / 0.4 mean 2 cm / 4 cm.
+   Networks trained with colour take the points' RGB (in [0, 1]) as input features.
 2. Run the network; shift foreground points by their offsets.
 3. DBSCAN on the shifted points (``eps_m``, ``min_samples``); each cluster is an instance with
    the majority class and the median shifted point as its centre estimate.
@@ -127,13 +128,23 @@ def dbscan(points: NDArray[np.float64], eps: float, min_samples: int) -> NDArray
 
 @torch.no_grad()
 def run_segmenter(
-    model: PointNet2Segmenter, points_world: NDArray[np.float64]
+    model: PointNet2Segmenter,
+    points_world: NDArray[np.float64],
+    colors: NDArray[np.uint8] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Per-point class probabilities (N, 9) and predicted object centres (N, 3, world m)."""
+    """Per-point class probabilities (N, 9) and predicted object centres (N, 3, world m).
+
+    Networks trained with colour input (``config.in_channels == 3``) need ``colors`` (N, 3)
+    uint8; they are fed as RGB in [0, 1]."""
     pos, _ = normalize_scene(points_world)
     device = next(model.parameters()).device
     model.eval()
-    logits, offsets = model(torch.from_numpy(pos).to(device))
+    x = None
+    if model.config.in_channels:
+        if colors is None:
+            raise ValueError("this segmenter needs per-point colours")
+        x = torch.from_numpy(np.asarray(colors, dtype=np.float32) / 255.0).to(device)
+    logits, offsets = model(torch.from_numpy(pos).to(device), x=x)
     probs = torch.softmax(logits, dim=1).cpu().double().numpy()
     centres = points_world + offsets.cpu().double().numpy() * SCENE_SCALE_M
     return probs, centres
@@ -153,7 +164,7 @@ def segment_cloud(
     else:
         sample = np.arange(n)
     pts = cloud.points_world[sample]
-    probs, centres = run_segmenter(model, pts)
+    probs, centres = run_segmenter(model, pts, cloud.colors[sample])
     cls = probs.argmax(axis=1)
     fg = np.flatnonzero(cls != BACKGROUND_CLASS)
     labels_sample = np.full(len(sample), -1, dtype=np.intp)

@@ -12,7 +12,7 @@ from scl.core.errors import DatasetError
 
 def cache_path(data_dir: Path, seed: int) -> Path:
     """Where the labelled-cloud cache of a dataset folder lives (built on first use)."""
-    return Path(data_dir) / "cache" / f"perception-seed{seed}.npz"
+    return Path(data_dir) / "cache" / f"perception-v2-seed{seed}.npz"
 
 
 def ensure_cache(data_dir: Path, seed: int, workers: int, progress: bool):
@@ -51,6 +51,11 @@ def add_train_parser(sub) -> None:
     train.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads")
     train.add_argument("--workers", type=positive_int, default=1, help="cache-building workers")
     train.add_argument("--full", action="store_true", help="paper-width network, not .light()")
+    train.add_argument(
+        "--geometry-only",
+        action="store_true",
+        help="segmenter: xyz only, no colour input features",
+    )
     train.add_argument("--quiet", action="store_true")
     train.set_defaults(func=run_train)
 
@@ -83,7 +88,10 @@ def run_train(args: argparse.Namespace) -> int:
             threads=args.threads,
         )
         cfg = SegmenterTrainConfig(
-            loop=loop, num_points=args.num_points or 2048, light=not args.full
+            loop=loop,
+            num_points=args.num_points or 2048,
+            light=not args.full,
+            color=not args.geometry_only,
         )
         metrics = train_segmenter(train, val, out, cfg, log, extra)
     else:

@@ -28,6 +28,8 @@ from scl.core.scene import SceneSpec
 from scl.perception.fusion import FusedCloud, FusionConfig, fuse_observation
 
 CACHE_FORMAT = "scl.perception-cache/1"
+CACHE_VERSION = 2
+"""2: colours stored. Older caches (no colours) still load for geometry-only training."""
 
 
 def noisy_observation(obs: Observation, rng: np.random.Generator, noise=None) -> Observation:
@@ -55,7 +57,8 @@ class LabelledCloud:
     """One fused scene cloud with ground truth.
 
     ``points_world`` (N, 3) float32 m; ``view_dirs_world`` (N, 3) float32; ``object_ids`` (N,)
-    int32 (``BACKGROUND_ID`` for none); ``scene``: the scene it shows (ground-truth poses).
+    int32 (``BACKGROUND_ID`` for none); ``scene``: the scene it shows (ground-truth poses);
+    ``colors`` (N, 3) uint8 (``None`` in caches written before colours were stored).
     """
 
     points_world: NDArray[np.float32]
@@ -63,6 +66,7 @@ class LabelledCloud:
     object_ids: NDArray[np.int32]
     scene: SceneSpec
     name: str
+    colors: NDArray[np.uint8] | None = None
 
     def class_ids(self) -> NDArray[np.int32]:
         """Per-point catalog class (-1 for background)."""
@@ -104,6 +108,7 @@ def labelled_clouds(
                 cloud.object_ids.astype(np.int32),
                 scene,
                 f"{index}/{which}",
+                cloud.colors.astype(np.uint8),
             )
         )
     return out
@@ -167,12 +172,23 @@ def save_clouds(clouds: Sequence[LabelledCloud], out: Path, provenance: dict) ->
     counts = np.array([len(c.points_world) for c in clouds], dtype=np.int64)
     obj_counts = np.array([len(c.scene.objects) for c in clouds], dtype=np.int64)
     objects = [o for c in clouds for o in c.scene.objects]
-    meta = {"format": CACHE_FORMAT, "names": [c.name for c in clouds], **provenance}
+    meta = {
+        "format": CACHE_FORMAT,
+        "version": CACHE_VERSION,
+        "names": [c.name for c in clouds],
+        **provenance,
+    }
     tmp = out.with_name(out.name + ".tmp.npz")
     np.savez_compressed(
         tmp,
         points=np.concatenate([c.points_world for c in clouds]).astype(np.float32),
         view_dirs=np.concatenate([c.view_dirs_world for c in clouds]).astype(np.float16),
+        colors=np.concatenate(
+            [
+                c.colors if c.colors is not None else np.zeros((len(c.points_world), 3), np.uint8)
+                for c in clouds
+            ]
+        ).astype(np.uint8),
         object_ids=np.concatenate([c.object_ids for c in clouds]).astype(np.int32),
         offsets=np.concatenate([[0], np.cumsum(counts)]),
         obj_offsets=np.concatenate([[0], np.cumsum(obj_counts)]),
@@ -199,6 +215,7 @@ class CloudCache:
     obj_classes: NDArray[np.int32]
     obj_poses: NDArray[np.float64]
     meta: dict
+    colors: NDArray[np.uint8] | None = None
 
     def __len__(self) -> int:
         return len(self.offsets) - 1
@@ -222,7 +239,15 @@ class CloudCache:
                 z["obj_classes"],
                 z["obj_poses"],
                 meta,
+                z["colors"] if "colors" in z.files else None,
             )
+
+    def colors_of(self, k: int) -> NDArray[np.uint8]:
+        """Colours of cloud ``k`` (raises when the cache holds none)."""
+        if self.colors is None:
+            raise DatasetError("this cache holds no colours; rebuild it")
+        a, b = self.offsets[k], self.offsets[k + 1]
+        return self.colors[a:b]
 
     def cloud(self, k: int) -> tuple[NDArray[np.float32], NDArray[np.int32]]:
         """Points and instance labels of cloud ``k``."""

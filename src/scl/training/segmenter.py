@@ -47,6 +47,7 @@ class SegmenterTrainConfig:
     num_points: int = 2048
     offset_weight: float = 4.0
     light: bool = True
+    color: bool = True
     val_clouds: int = 40
 
 
@@ -56,8 +57,8 @@ def _optimizer(model: torch.nn.Module, cfg: LoopConfig) -> torch.optim.Optimizer
 
 def _sample_batch(
     caches: list[CloudCache], index: list[tuple[int, int]], cfg: SegmenterTrainConfig, rng
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    pos_all, cls_all, off_all, batch_all = [], [], [], []
+) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor, torch.Tensor, torch.Tensor]:
+    pos_all, x_all, cls_all, off_all, batch_all = [], [], [], [], []
     for b in range(cfg.loop.batch_size):
         c, k = index[int(rng.integers(len(index)))]
         pts, cls, centres = caches[c].point_targets(k)
@@ -75,10 +76,17 @@ def _sample_batch(
         ctr = (ctr - mid) @ R.T + mid
         pn, _ = normalize_scene(p)
         pos_all.append(torch.from_numpy(pn))
+        if cfg.color:
+            rgb = caches[c].colors_of(k)[pick].astype(np.float64) / 255.0
+            # Lighting / white-balance jitter and sensor noise.
+            rgb = rgb * rng.uniform(0.85, 1.15) * rng.uniform(0.95, 1.05, size=3)
+            rgb = np.clip(rgb + rng.normal(0, 0.02, rgb.shape), 0.0, 1.0)
+            x_all.append(torch.from_numpy(rgb.astype(np.float32)))
         cls_all.append(torch.from_numpy(cls[pick]))
         off_all.append(torch.from_numpy(((ctr - p) / SCENE_SCALE_M).astype(np.float32)))
         batch_all.append(torch.full((cfg.num_points,), b, dtype=torch.long))
-    return torch.cat(pos_all), torch.cat(cls_all), torch.cat(off_all), torch.cat(batch_all)
+    x = torch.cat(x_all) if x_all else None
+    return torch.cat(pos_all), x, torch.cat(cls_all), torch.cat(off_all), torch.cat(batch_all)
 
 
 def cache_as_fused(cache: CloudCache, k: int) -> FusedCloud:
@@ -86,10 +94,11 @@ def cache_as_fused(cache: CloudCache, k: int) -> FusedCloud:
     pts, ids = cache.cloud(k)
     a, b = cache.offsets[k], cache.offsets[k + 1]
     n = len(pts)
+    colors = cache.colors_of(k) if cache.colors is not None else np.zeros((n, 3), np.uint8)
     return FusedCloud(
         pts.astype(np.float64),
         cache.view_dirs[a:b].astype(np.float64),
-        np.zeros((n, 3), dtype=np.uint8),
+        colors,
         np.ones(n, dtype=np.int32),
         ids,
         TablePlane(0.0, 0.0, 0.0, 0.0, 0.0, False),
@@ -154,7 +163,12 @@ def train_segmenter(
         raise ValueError("no training clouds")
     resumed = load_checkpoint(out, lambda m: _optimizer(m, loop))
     if resumed is None:
-        net_cfg = PointNet2SegmenterConfig.light() if cfg.light else PointNet2SegmenterConfig()
+        channels = 3 if cfg.color else 0
+        net_cfg = (
+            PointNet2SegmenterConfig.light(in_channels=channels)
+            if cfg.light
+            else PointNet2SegmenterConfig(in_channels=channels)
+        )
         model = PointNet2Segmenter(net_cfg)
         optimizer = _optimizer(model, loop)
         state: dict[str, Any] = {"step": 0, "best": -1.0, "elapsed_s": 0.0, "metrics": {}}
@@ -168,9 +182,10 @@ def train_segmenter(
     for step in range(state["step"], loop.steps):
         for g in optimizer.param_groups:
             g["lr"] = lr_at(step, loop)
-        pos, cls, off, batch = _sample_batch(train_caches, index, cfg, rng)
-        pos, cls, off, batch = (x.to(loop.device) for x in (pos, cls, off, batch))
-        logits, pred_off = model(pos, batch=batch, generator=gen)
+        pos, x, cls, off, batch = _sample_batch(train_caches, index, cfg, rng)
+        pos, cls, off, batch = (t.to(loop.device) for t in (pos, cls, off, batch))
+        x = None if x is None else x.to(loop.device)
+        logits, pred_off = model(pos, x=x, batch=batch, generator=gen)
         fg = cls != BACKGROUND_CLASS
         loss_cls = F.cross_entropy(logits, cls)
         loss_off = F.smooth_l1_loss(pred_off[fg], off[fg], beta=0.05) if fg.any() else 0.0
