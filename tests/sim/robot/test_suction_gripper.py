@@ -95,8 +95,8 @@ def test_does_not_grip_a_box_touching_only_the_side_of_the_cup(
 
 def test_prefers_the_body_under_the_cup_axis(arm, gripper, make_box, step) -> None:
     x, y = SPOT
-    centred = make_box((HALF, HALF, HALF), (x + 0.012, y, HALF))  # under the axis
-    beside = make_box((HALF, HALF, HALF), (x - 0.0205, y, HALF))  # under the cup rim only
+    centred = make_box((HALF, HALF, HALF), (x + 0.006, y, HALF))  # under the axis and lip
+    beside = make_box((HALF, HALF, HALF), (x - 0.0245, y, HALF))  # under the cup rim only
     step(30)
     put_tool(arm, x, y, 2 * HALF + 0.01)
     descend_until_contact(arm, gripper, 2 * HALF - 0.005)

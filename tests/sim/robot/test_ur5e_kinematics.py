@@ -13,9 +13,11 @@ from scl.core.geometry import Pose, quat_from_axis_angle, quat_multiply, yaw_qua
 from scl.sim.robot.arm import UR5eArm
 from scl.sim.robot.kinematics import pose_error, rotation_error_rad
 from scl.sim.robot.ur5e_model import (
+    ANGLED_SUCTION_TOOL,
     ARM_JOINT_NAMES,
     UR5E_DH,
     UR5E_SPEC,
+    UR5eSpec,
     forward_kinematics,
     forward_kinematics_tool,
     urdf_text,
@@ -105,3 +107,23 @@ def test_rotation_error_is_accurate_for_tiny_angles() -> None:
     assert rotation_error_rad(np.eye(3), R) == pytest.approx(1e-7, rel=1e-3)
     R = Pose.from_arrays([0, 0, 0], quat_from_axis_angle([0.3, -0.2, 0.9], 3.0)).rotation_matrix
     assert rotation_error_rad(np.eye(3), R) == pytest.approx(3.0, rel=1e-9)
+
+
+def test_angled_tool_frame_matches_numpy_fk(client: int) -> None:
+    """The 45° angled suction tool: PyBullet's tool-tip link is the numpy tool frame, and the
+    cup axis makes 45° with the flange axis."""
+    spec = UR5eSpec(tool=ANGLED_SUCTION_TOOL)
+    arm = UR5eArm(client, spec=spec)
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        q = rng.uniform(spec.lower_array, spec.upper_array)
+        arm.set_joint_positions(q)
+        dp, dr = pose_error(arm.tool_pose().as_matrix(), arm.fk_matrix(q))
+        assert dp < 1e-4 and dr < 1e-4
+    T = ANGLED_SUCTION_TOOL.T_flange_tool
+    assert float(T[:3, 2] @ np.array([0.0, 0.0, 1.0])) == pytest.approx(np.cos(np.pi / 4))
+    pose = Pose.from_arrays([0.0, 0.3, 0.05], [1.0, 0.0, 0.0, 0.0])  # cup straight down
+    q = arm.solve_ik(pose)
+    assert q is not None
+    dp, dr = pose_error(arm.fk_matrix(q), pose.as_matrix())
+    assert dp < 1e-9 and dr < 1e-9

@@ -46,6 +46,17 @@ class SuctionConfig:
     drift_position_m: float = 0.003
     drift_orientation_rad: float = 0.05
     """A held body further than these from its attach pose (relative to the tool) is lost."""
+    require_seal: bool = True
+    """Suction only holds when the cup's lip lies on one flat face of the chosen body (see
+    :meth:`SuctionGripper.seal`): not on a ridge, a curved top, an edge or two bodies at once."""
+    seal_rays: int = 8
+    seal_ring_fraction: float = 0.8
+    """The lip is probed by ``seal_rays`` short rays along the cup axis, on a ring of this
+    fraction of the cup radius."""
+    seal_max_gap_m: float = 0.0015
+    """…each must meet the chosen body within this of the cup face (a leak otherwise)…"""
+    seal_max_normal_angle_rad: float = 0.175
+    """…with the surface normal within this (10°) of the cup axis."""
 
 
 @dataclass(frozen=True)
@@ -180,6 +191,33 @@ class SuctionGripper:
                 return int(hit[0])
         return None
 
+    def seal(self, body_id: int) -> tuple[bool, str]:
+        """Would the cup seal on ``body_id``? Rays along the cup axis from a ring just outside
+        the cup face must all meet that body within ``seal_max_gap_m``, on a surface whose
+        normal is within ``seal_max_normal_angle_rad`` of the axis (a flat face under the whole
+        lip). A ray starting inside the body (the cup pressed in) counts as meeting it."""
+        cfg = self.config
+        tool = self.arm.tool_pose()
+        R = tool.rotation_matrix
+        x_axis, y_axis, axis = R[:, 0], R[:, 1], R[:, 2]
+        radius = cfg.seal_ring_fraction * self.arm.spec.tool.cup_radius_m
+        starts, ends = [], []
+        for k in range(cfg.seal_rays):
+            angle = 2.0 * np.pi * k / cfg.seal_rays
+            point = tool.position_array + radius * (np.cos(angle) * x_axis + np.sin(angle) * y_axis)
+            start = point + 1e-4 * axis
+            starts.append(start.tolist())
+            ends.append((start + cfg.seal_max_gap_m * axis).tolist())
+        hits = p.rayTestBatch(starts, ends, physicsClientId=self.client_id)
+        cos_limit = float(np.cos(cfg.seal_max_normal_angle_rad))
+        for k, hit in enumerate(hits):
+            if hit[0] != body_id:
+                other = "nothing" if hit[0] < 0 else f"body {hit[0]}"
+                return False, f"lip point {k} meets {other}"
+            if hit[2] > 1e-6 and float(-np.asarray(hit[4]) @ axis) < cos_limit:
+                return False, f"lip point {k} on a surface tilted from the cup axis"
+        return True, "sealed"
+
     def cup_in_contact(self) -> bool:
         """Cheap per-step test (last step's contact manifold): does anything at all — a block,
         the table, a robot — touch the cup or the suction tube? Meant as a stop condition."""
@@ -211,6 +249,12 @@ class SuctionGripper:
         if not candidates:
             return ActivationResult(False, None, "nothing grippable touches the cup", ())
         chosen = candidates[0]
+        if self.config.require_seal:
+            sealed, why = self.seal(chosen.body_id)
+            if not sealed:
+                return ActivationResult(
+                    False, None, f"no seal on body {chosen.body_id}: {why}", candidates
+                )
         cid = self.client_id
         tool_com = p.getLinkState(
             self.arm.body_id, self.arm.cup_link, computeForwardKinematics=True, physicsClientId=cid

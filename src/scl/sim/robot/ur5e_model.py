@@ -16,8 +16,9 @@ Frames. ``base_link`` is DH frame 0: z along the base joint, the arm stretches a
 ``wrist_3_link``) is DH frame ``i−1`` rotated by ``θ_i`` about its z axis, so every revolute
 joint turns about its own z axis and each joint's fixed origin is one DH row
 ``Tz(d) · Tx(a) · Rx(α)``. ``flange`` is DH frame 6 (UR's ``tool0``). The suction tool is a tube
-and a short cup on the flange's z axis; ``tool_tip`` sits at the centre of the cup's contact
-face with axes parallel to the flange (z pointing out of the tool).
+and a short cup on the flange's z axis (or, for an angled tool, bent by ``bend_rad`` about the
+flange y axis); ``tool_tip`` sits at the centre of the cup's contact face, z pointing out of the
+cup.
 
 Collision geometry is a handful of cylinders and capsules roughly the size of the real links;
 the same shapes are used for visuals. Self-collision is not modelled (PyBullet's default).
@@ -74,7 +75,15 @@ UR5E_DH: tuple[DHRow, ...] = (
 
 @dataclass(frozen=True)
 class SuctionToolSpec:
-    """A suction tool on the flange: a tube, then a short cup whose face is the tool tip."""
+    """A suction tool on the flange: a tube, then a short cup whose face is the tool tip.
+
+    With ``bend_rad > 0`` the tool is an angled one (as sold for reaching side faces): the tube
+    runs ``body_length_m`` along the flange z axis, turns by ``bend_rad`` about the flange's y
+    axis, then a thin neck of ``neck_length_m`` (radius ``neck_radius_m``) carries the cup. A 45°
+    bend lets the same wrist tilt (45°) point the cup straight down or straight sideways, so a
+    block can be gripped on a side face a centimetre above the table without the wrist touching
+    it. ``bend_rad = 0`` and ``neck_length_m = 0`` is the straight tool.
+    """
 
     body_radius_m: float = 0.0125
     body_length_m: float = 0.055
@@ -82,11 +91,42 @@ class SuctionToolSpec:
     cup_length_m: float = 0.020
     body_mass_kg: float = 0.15
     cup_mass_kg: float = 0.02
+    bend_rad: float = 0.0
+    neck_length_m: float = 0.0
+    neck_radius_m: float = 0.005
 
     @property
     def length_m(self) -> float:
-        """Flange-to-tip distance along the flange z axis."""
-        return self.body_length_m + self.cup_length_m
+        """Flange-to-tip distance measured along the tool (equal to the straight distance along
+        the flange z axis for a straight tool)."""
+        return self.body_length_m + self.neck_length_m + self.cup_length_m
+
+    @property
+    def T_flange_tool(self) -> FloatArray:
+        """Tool-tip frame in the flange frame: ``Tz(body) · Ry(bend) · Tz(neck + cup)``."""
+        c, s = math.cos(self.bend_rad), math.sin(self.bend_rad)
+        bend = np.array([[c, 0.0, s, 0.0], [0.0, 1.0, 0.0, 0.0], [-s, 0.0, c, 0.0], [0, 0, 0, 1.0]])
+        T_body = np.eye(4)
+        T_body[2, 3] = self.body_length_m
+        T_cup = np.eye(4)
+        T_cup[2, 3] = self.neck_length_m + self.cup_length_m
+        return T_body @ bend @ T_cup
+
+
+ANGLED_SUCTION_TOOL = SuctionToolSpec(
+    body_radius_m=0.0125,
+    body_length_m=0.05,
+    cup_radius_m=0.006,
+    cup_length_m=0.012,
+    body_mass_kg=0.12,
+    cup_mass_kg=0.01,
+    bend_rad=math.pi / 4,
+    neck_length_m=0.058,
+    neck_radius_m=0.005,
+)
+"""The executor's tool: a 12 mm bellows cup (it seals on the catalog's 15 mm faces; −60 kPa over
+it holds ≈ 6.8 N, the heaviest block weighs 0.32 N) on a 45° angled tube (see
+:class:`SuctionToolSpec`)."""
 
 
 @dataclass(frozen=True)
@@ -163,10 +203,9 @@ def dh_frames(q_rad: ArrayLike, spec: UR5eSpec = UR5E_SPEC) -> list[FloatArray]:
 
 
 def T_flange_tool(spec: UR5eSpec = UR5E_SPEC) -> FloatArray:
-    """The fixed tool-tip transform: a translation along the flange z axis."""
-    T = np.eye(4)
-    T[2, 3] = spec.tool.length_m
-    return T
+    """The fixed tool-tip transform (a translation along the flange z axis for a straight
+    tool; see :attr:`SuctionToolSpec.T_flange_tool`)."""
+    return spec.tool.T_flange_tool
 
 
 def forward_kinematics(q_rad: ArrayLike, spec: UR5eSpec = UR5E_SPEC) -> FloatArray:
@@ -232,8 +271,25 @@ def _link_shapes(spec: UR5eSpec) -> dict[str, list[_Shape]]:
             )
         ],
         SUCTION_CUP_LINK: [
-            _Shape("cylinder", tool.cup_radius_m, tool.cup_length_m, (0, 0, tool.cup_length_m / 2))
-        ],
+            _Shape(
+                "cylinder",
+                tool.cup_radius_m,
+                tool.cup_length_m,
+                (0, 0, tool.neck_length_m + tool.cup_length_m / 2),
+            )
+        ]
+        + (
+            [
+                _Shape(
+                    "cylinder",
+                    tool.neck_radius_m,
+                    tool.neck_length_m,
+                    (0, 0, tool.neck_length_m / 2),
+                )
+            ]
+            if tool.neck_length_m > 0
+            else []
+        ),
         TOOL_TIP_LINK: [],
     }
 
@@ -381,11 +437,21 @@ def urdf_text(spec: UR5eSpec = UR5E_SPEC) -> str:
             SUCTION_BODY_LINK,
             (0.0, 0.0, tool.body_length_m),
         ),
-        (TOOL_TIP_LINK, 1e-3, "tool_tip_joint", SUCTION_CUP_LINK, (0.0, 0.0, tool.cup_length_m)),
+        (
+            TOOL_TIP_LINK,
+            1e-3,
+            "tool_tip_joint",
+            SUCTION_CUP_LINK,
+            (0.0, 0.0, tool.neck_length_m + tool.cup_length_m),
+        ),
     ]
     for link, mass, joint, parent, xyz in tail:
         blocks.append(_link_xml(link, mass, shapes[link], spec.friction))
-        rpy = (last.alpha_rad, 0.0, 0.0) if link == FLANGE_LINK else (0.0, 0.0, 0.0)
+        rpy = (0.0, 0.0, 0.0)
+        if link == FLANGE_LINK:
+            rpy = (last.alpha_rad, 0.0, 0.0)
+        elif link == SUCTION_CUP_LINK:
+            rpy = (0.0, tool.bend_rad, 0.0)  # the angled tool's bend (0 for a straight one)
         blocks.append(_joint_xml(joint, "fixed", parent, link, xyz, rpy))
     blocks.append("</robot>")
     return "\n".join(blocks) + "\n"
