@@ -4,6 +4,9 @@ Usage:
     scl generate --num-scenes 100 --seed 0 --out data/train [--objects 8-10] [--levels 3-3]
                  [--workers 2] [--split train|val|test] [--no-initial] [--no-observations]
     scl train segmenter|classifier --data DIR [--data DIR2] [--val DIR] --out FILE.safetensors
+    scl train dependency|mlp-baseline --data DIR [--val DIR] --out FILE.safetensors
+                 [--config paper|light] [--residual] [--features perceived|gt] [--device cpu]
+    scl evaluate-graph --data DIR [--data DIR2] [--weights FILE] [--features perceived|gt] [--json]
     scl evaluate-perception --data DIR [--weights DIR] [--oracle none|masks|full] [--json]
     scl render --scene target.json --out capture/ [--noise] [--resolution 512]
     scl demo [--out scl-demo] [--seed 0]
@@ -139,9 +142,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     from scl.perception.evaluate import add_evaluate_parser
     from scl.training.cli import add_train_parser
+    from scl.training.dependency_cli import add_evaluate_graph_parser, extend_train_parser
 
     add_train_parser(sub)
+    extend_train_parser(sub.choices["train"])
     add_evaluate_parser(sub)
+    add_evaluate_graph_parser(sub)
 
     render = sub.add_parser(
         "render", help="render a scene file with the camera rig into a capture folder (§4)"

@@ -1,0 +1,248 @@
+"""``scl train dependency|mlp-baseline`` and ``scl evaluate-graph``.
+
+``scl train`` belongs to the perception trainers' parser (:mod:`scl.training.cli`);
+:func:`extend_train_parser` adds the two model names and their options to it and dispatches them
+here, leaving ``segmenter`` and ``classifier`` untouched.
+
+Node features (``--features``):
+
+* ``perceived`` (default): the perception pipeline on the noisy renders (shipped segmenter and
+  classifier unless ``--segmenter`` / ``--classifier`` are given; ``--oracle masks`` swaps the
+  segmenter for the simulator's instance masks);
+* ``gt``: ground-truth-derived (true poses; classifier embedding of the true segments).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from scl.core.errors import DatasetError, SclError
+
+EVAL_NOISE_SEED = 7_000_001
+"""Sensor-noise stream of held-out evaluation (the training streams use small seeds)."""
+
+_MINE = ("dependency", "mlp-baseline")
+
+
+def shipped_weights(name: str) -> Path:
+    """A file of the package's ``scl/weights/`` folder (may not exist)."""
+    return Path(str(resources.files("scl") / "weights")) / name
+
+
+def _weights(path: str | None, name: str, flag: str) -> str:
+    p = Path(path) if path else shipped_weights(name)
+    if not p.exists():
+        hint = "" if path else f" (no shipped {name}; pass {flag})"
+        raise DatasetError(f"{p}: missing weights{hint}")
+    return str(p)
+
+
+def feature_source(args: argparse.Namespace, noise_seed: int):
+    """The :class:`~scl.training.graph_data.NodeFeatureSource` the options ask for."""
+    from scl.training.graph_data import GroundTruthFeatures, PerceivedFeatures
+
+    classifier = _weights(args.classifier, "classifier.safetensors", "--classifier")
+    label = args.weights_label or ("given" if args.classifier else "shipped")
+    if args.features == "gt":
+        return GroundTruthFeatures(classifier, label, noise_seed=noise_seed)
+    segmenter = None
+    if args.oracle == "none":
+        segmenter = _weights(args.segmenter, "segmenter.safetensors", "--segmenter")
+    return PerceivedFeatures(
+        classifier, segmenter, args.oracle, weights_label=label, noise_seed=noise_seed
+    )
+
+
+def _add_feature_options(p: argparse.ArgumentParser, train: bool) -> None:
+    if not train:  # `train` already has --workers / --noise-seed
+        p.add_argument("--workers", type=int, default=1, help="feature-extraction processes")
+        p.add_argument(
+            "--noise-seed", type=int, default=EVAL_NOISE_SEED, help="sensor-noise stream"
+        )
+    p.add_argument("--features", choices=("perceived", "gt"), default="perceived")
+    p.add_argument("--classifier", help="classifier weights (default: shipped)")
+    p.add_argument("--segmenter", help="segmenter weights (default: shipped)")
+    p.add_argument(
+        "--oracle",
+        choices=("none", "masks"),
+        default="none",
+        help="perceived features: 'masks' replaces the segmenter by simulator masks",
+    )
+    p.add_argument("--weights-label", help="how to describe the perception weights")
+    p.add_argument("--limit", type=int, default=None, help="first N scenes of each folder")
+
+
+def extend_train_parser(train: argparse.ArgumentParser) -> None:
+    """Add ``dependency`` and ``mlp-baseline`` to the ``scl train`` parser."""
+    for action in train._actions:
+        if action.dest == "model" and action.choices is not None:
+            action.choices = (*action.choices, *_MINE)
+            action.help = "which network to train"
+    train.description = "Train a network: perception (segmenter, classifier), the dependency " \
+        "model or the MLP baseline."  # fmt: skip
+    g = train.add_argument_group("dependency / mlp-baseline")
+    g.add_argument("--config", choices=("paper", "light"), default="light", help="network size")
+    g.add_argument("--residual", action="store_true", help="linear skip in each GATv2 layer")
+    g.add_argument("--epochs", type=int, default=None)
+    g.add_argument("--pos-weight", type=float, default=None, help="default: negatives/positives")
+    g.add_argument("--translate", type=float, default=0.05, help="xy augmentation (m)")
+    g.add_argument("--lift", type=float, default=0.0, help="z augmentation (m)")
+    g.add_argument("--centroid-noise", type=float, default=0.0, help="centroid jitter std (m)")
+    g.add_argument("--patience", type=int, default=None, help="early stop after N flat epochs")
+    _add_feature_options(g, train=True)
+    original = train.get_default("func")
+
+    def dispatch(args: argparse.Namespace) -> int:
+        if args.model in _MINE:
+            return run_train_graph(args)
+        return original(args)
+
+    train.set_defaults(func=dispatch)
+
+
+def _load_many(dirs: list[str], source, workers: int, limit: int | None, progress: bool):
+    from scl.training.graph_data import load_graphs
+
+    graphs = []
+    for d in dirs:
+        graphs += load_graphs(Path(d), source, workers, limit, progress)
+    return graphs
+
+
+def run_train_graph(args: argparse.Namespace) -> int:
+    """``scl train dependency`` / ``scl train mlp-baseline``."""
+    out = Path(args.out)
+    if out.suffix != ".safetensors":
+        raise DatasetError(f"{out}: --out must end in .safetensors")
+    progress = not args.quiet
+    source = feature_source(args, args.noise_seed)
+    t0 = time.perf_counter()
+    train = _load_many(args.data, source, args.workers, args.limit, progress)
+    val = _load_many([args.val], source, args.workers, args.limit, progress) if args.val else None
+    feature_s = time.perf_counter() - t0
+    out.parent.mkdir(parents=True, exist_ok=True)
+    from scl.training.common import Log
+
+    log = Log(out.with_suffix(".log.jsonl"), quiet=args.quiet)
+    extra: dict[str, Any] = {
+        "data": list(args.data),
+        "val": args.val,
+        "features": source.describe(),
+        "feature_seconds": feature_s,
+        "train_scenes": len(train),
+        "val_scenes": len(val) if val else 0,
+    }
+    if args.model == "dependency":
+        from scl.training.dependency import (
+            DependencyTrainConfig,
+            model_config,
+            train_dependency,
+        )
+
+        cfg = DependencyTrainConfig(
+            model=model_config(args.config, args.residual),
+            epochs=args.epochs or 40,
+            batch_size=args.batch_size or 64,
+            lr=args.lr,
+            pos_weight=args.pos_weight,
+            translate_xy=args.translate,
+            lift_z=args.lift,
+            centroid_noise=args.centroid_noise,
+            seed=args.seed,
+            device=args.device,
+            threads=args.threads,
+            patience=args.patience,
+        )
+        res = train_dependency(train, val, out, cfg, log, extra)
+        summary = {
+            "out": str(out),
+            "best_epoch": res.best_epoch,
+            "threshold": res.threshold,
+            "train_seconds": res.train_seconds,
+            **({f"val_{k}": v for k, v in res.val.to_dict().items()} if res.val else {}),
+        }
+    else:
+        from scl.training.mlp_baseline import MLPTrainConfig, train_mlp_baseline
+
+        mcfg = MLPTrainConfig(
+            epochs=args.epochs or 60,
+            batch_size=args.batch_size or 64,
+            lr=args.lr,
+            seed=args.seed,
+            device=args.device,
+            threads=args.threads,
+        )
+        summary = train_mlp_baseline(train, val, out, mcfg, log, extra)
+    if not args.quiet:
+        print(json.dumps(summary))
+    return 0
+
+
+def add_evaluate_graph_parser(sub) -> None:
+    """Register ``scl evaluate-graph``."""
+    p = sub.add_parser(
+        "evaluate-graph",
+        help="dependency-graph metrics of trained weights on held-out dataset folders",
+        description="Edge precision/recall/F1, exact-graph rate, exact-levels rate and cycle "
+        "rate of a dependency model (threshold from its sidecar unless --threshold).",
+    )
+    p.add_argument("--data", action="append", required=True, help="dataset folder (repeatable)")
+    p.add_argument("--weights", default=None, help="dependency weights (default: shipped)")
+    p.add_argument("--threshold", type=float, default=None, help="override t*")
+    p.add_argument("--no-repair", action="store_true", help="score raw thresholded graphs")
+    p.add_argument("--json", action="store_true", help="print only the JSON summary")
+    p.add_argument("--quiet", action="store_true")
+    _add_feature_options(p, train=False)
+    p.set_defaults(func=run_evaluate_graph)
+
+
+def run_evaluate_graph(args: argparse.Namespace) -> int:
+    from scl.planning.planner import DependencyPredictor
+    from scl.training.dependency import predict_probabilities
+    from scl.training.graph_metrics import evaluate_graphs
+
+    weights = _weights(args.weights, "dependency.safetensors", "--weights")
+    try:
+        predictor = DependencyPredictor.load(weights)
+    except (OSError, ValueError, KeyError) as exc:
+        raise SclError(f"{weights}: cannot load dependency weights ({exc})") from None
+    threshold = predictor.threshold if args.threshold is None else args.threshold
+    source = feature_source(args, args.noise_seed)
+    progress = not (args.quiet or args.json)
+    report: dict[str, Any] = {
+        "format": "scl.graph-evaluation/1",
+        "weights": weights,
+        "threshold": threshold,
+        "features": source.describe(),
+        "noise_seed": args.noise_seed,
+        "repair": not args.no_repair,
+        "datasets": {},
+    }
+    for d in args.data:
+        graphs = _load_many([d], source, args.workers, args.limit, progress)
+        t0 = time.perf_counter()
+        probs = predict_probabilities(predictor.model, graphs)
+        infer_s = time.perf_counter() - t0
+        m = evaluate_graphs(graphs, probs, threshold, repair=not args.no_repair)
+        nodes = [g.num_nodes for g in graphs]
+        report["datasets"][d] = {
+            **m.to_dict(),
+            "mean_objects": float(sum(len(g.gt_ids) for g in graphs) / max(len(graphs), 1)),
+            "max_nodes": max(nodes, default=0),
+            "batched_inference_s_per_scene": infer_s / max(len(graphs), 1),
+        }
+        if not args.json:
+            print(
+                f"{d}: {m.scenes} scenes, F1 {m.edge_f1:.4f} (P {m.edge_precision:.4f}, "
+                f"R {m.edge_recall:.4f}), exact graph {m.exact_graph_rate:.3f}, exact levels "
+                f"{m.exact_levels_rate:.3f}, cycles {m.cycle_rate:.3f}, t*={threshold:g}",
+                file=sys.stderr if args.json else sys.stdout,
+            )
+    print(json.dumps(report, indent=None if args.json else 1))
+    return 0
