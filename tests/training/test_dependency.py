@@ -299,3 +299,26 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     rc = main(["train", "dependency", "--data", str(tmp_path), "--out", str(tmp_path / "x.pt"),
                "--features", "gt", "--classifier", str(tmp_path / "none")])  # fmt: skip
     assert rc == 1
+
+
+def test_mlp_baseline_samples_and_training(scenes, tmp_path):
+    from scl.models.mlp_baseline import MLPSelectionBaseline, MLPSelectionBaselineConfig
+    from scl.training.mlp_baseline import MLPTrainConfig, scene_samples, train_mlp_baseline
+
+    g = next(s for s in scenes if len(s.gt_edges) >= 2)
+    samples = scene_samples(g)
+    assert len(samples) == g.num_nodes
+    placed: set[int] = set()
+    for s in samples:
+        assert s.valid[s.choice]  # the ground-truth step is always a valid choice
+        for p in placed:  # placed objects sit at their target
+            np.testing.assert_array_equal(s.current[p], g.centroids[p])
+        placed.add(s.choice)
+    small = [s for s in scenes if s.num_nodes <= 10]
+    out = tmp_path / "mlp.safetensors"
+    for target in ("plan-step", "any-valid"):
+        model = MLPSelectionBaselineConfig(hidden_channels=(32,))
+        cfg = MLPTrainConfig(model=model, epochs=2, batch_size=16, target=target)
+        summary = train_mlp_baseline(small, small[:4], out, cfg)
+        assert 0.0 <= summary["val_rollout_success"] <= 1.0
+    assert isinstance(load_model(out), MLPSelectionBaseline)

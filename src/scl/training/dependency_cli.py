@@ -95,6 +95,12 @@ def extend_train_parser(train: argparse.ArgumentParser) -> None:
     g.add_argument("--lift", type=float, default=0.0, help="z augmentation (m)")
     g.add_argument("--centroid-noise", type=float, default=0.0, help="centroid jitter std (m)")
     g.add_argument("--patience", type=int, default=None, help="early stop after N flat epochs")
+    g.add_argument(
+        "--mlp-target",
+        choices=("plan-step", "any-valid"),
+        default="plan-step",
+        help="mlp-baseline label: the ground-truth plan's object or any valid next object",
+    )
     _add_feature_options(g, train=True)
     original = train.get_default("func")
 
@@ -174,6 +180,7 @@ def run_train_graph(args: argparse.Namespace) -> int:
             epochs=args.epochs or 60,
             batch_size=args.batch_size or 64,
             lr=args.lr,
+            target=args.mlp_target,
             seed=args.seed,
             device=args.device,
             threads=args.threads,
