@@ -439,6 +439,13 @@ def load_graphs(
     return load_graph_cache(path)[0]
 
 
+@cache
+def _local_edges(n: int) -> tuple[Tensor, Tensor]:
+    """``(edge_index, pair_index)`` of one n-node graph (shared read-only by every batch)."""
+    local = torch.zeros(n, dtype=torch.long)
+    return complete_graph_edges(local, self_loops=True), all_ordered_pairs(local)
+
+
 def collate_graphs(
     graphs: Sequence[SceneGraph],
     encoder: PositionalEncoder,
@@ -466,13 +473,12 @@ def collate_graphs(
         x = torch.cat(
             [encoder(c).float(), torch.from_numpy(np.asarray(g.embeddings, np.float32))], dim=1
         )
-        local = torch.zeros(n, dtype=torch.long)
-        pair_index = all_ordered_pairs(local)
+        edge_index, pair_index = _local_edges(n)
         adj = torch.from_numpy(g.adjacency())
         data.append(
             Data(
                 x=x,
-                edge_index=complete_graph_edges(local, self_loops=True),
+                edge_index=edge_index,
                 pair_index=pair_index,
                 pair_label=adj[pair_index[0], pair_index[1]].float(),
                 num_nodes=n,
