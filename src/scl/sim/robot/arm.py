@@ -272,11 +272,13 @@ class UR5eArm:
         *,
         max_position_error_m: float = IK_POSITION_TOLERANCE_M,
         max_orientation_error_rad: float = IK_ORIENTATION_TOLERANCE_RAD,
+        accept: Callable[[FloatArray], bool] | None = None,
     ) -> FloatArray | None:
         """Joint angles putting the tool at ``target_pose`` (world), closest to ``seed_q_rad``
         (default: the measured joints) among the up-to-8 closed-form solutions, within the joint
-        limits; ``None`` when unreachable. The answer is checked by forward kinematics against
-        the given tolerances (closed-form solutions are exact to ~1e-12 m)."""
+        limits (and accepted by ``accept``, when given); ``None`` when unreachable. The answer is
+        checked by forward kinematics against the given tolerances (closed-form solutions are
+        exact to ~1e-12 m)."""
         seed = self.joint_positions() if seed_q_rad is None else np.asarray(seed_q_rad, float)
         T_base_flange = self._T_base_world @ target_pose.as_matrix() @ self._T_tool_flange
         return solve_ik_analytic(
@@ -285,6 +287,7 @@ class UR5eArm:
             self.spec,
             max_position_error_m=max_position_error_m,
             max_orientation_error_rad=max_orientation_error_rad,
+            accept=accept,
         )
 
     def solve_ik_pybullet(

@@ -20,6 +20,7 @@ Every candidate is checked by forward kinematics, so numerical edge cases never 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -162,10 +163,12 @@ def solve_ik_analytic(
     max_position_error_m: float = 1e-6,
     max_orientation_error_rad: float = 1e-6,
     joint_weights: ArrayLike = (1.0, 1.0, 1.0, 1.0, 1.0, 1.0),
+    accept: Callable[[FloatArray], bool] | None = None,
 ) -> FloatArray | None:
     """The closed-form solution nearest to ``seed_q_rad`` (weighted Euclidean distance in joint
-    space) that respects the joint limits and reproduces the pose by forward kinematics within
-    the tolerances; ``None`` when there is none."""
+    space) that respects the joint limits, reproduces the pose by forward kinematics within
+    the tolerances and, when given, satisfies ``accept`` (e.g. "elbow up"); ``None`` when there
+    is none."""
     seed = np.asarray(seed_q_rad, dtype=np.float64).reshape(6)
     weights = np.asarray(joint_weights, dtype=np.float64)
     T = np.asarray(T_base_flange, dtype=np.float64)
@@ -177,6 +180,10 @@ def solve_ik_analytic(
     ranked.sort(key=lambda item: item[0])
     for _, q in ranked:
         dp, dr = pose_error(forward_kinematics(q, spec), T)
-        if dp <= max_position_error_m and dr <= max_orientation_error_rad:
+        if (
+            dp <= max_position_error_m
+            and dr <= max_orientation_error_rad
+            and (accept is None or accept(q))
+        ):
             return q
     return None

@@ -51,10 +51,10 @@ class SuctionConfig:
     :meth:`SuctionGripper.seal`): not on a ridge, a curved top, an edge or two bodies at once."""
     seal_rays: int = 8
     seal_ring_fraction: float = 0.8
-    """The lip is probed by ``seal_rays`` short rays along the cup axis, on a ring of this
-    fraction of the cup radius."""
+    """The lip is probed at ``seal_rays`` points on a ring of this fraction of the cup radius,
+    on the cup face."""
     seal_max_gap_m: float = 0.0015
-    """…each must meet the chosen body within this of the cup face (a leak otherwise)…"""
+    """…each must be within this of the chosen body's surface (a leak otherwise)…"""
     seal_max_normal_angle_rad: float = 0.175
     """…with the surface normal within this (10°) of the cup axis."""
 
@@ -112,6 +112,7 @@ class SuctionGripper:
         self._body_id: int | None = None
         self._T_tool_object: Pose | None = None
         self._dropped_on_purpose = False
+        self._probe_shape: int | None = None
 
     # ---------------------------------------------------------------- queries
 
@@ -192,29 +193,37 @@ class SuctionGripper:
         return None
 
     def seal(self, body_id: int) -> tuple[bool, str]:
-        """Would the cup seal on ``body_id``? Rays along the cup axis from a ring just outside
-        the cup face must all meet that body within ``seal_max_gap_m``, on a surface whose
-        normal is within ``seal_max_normal_angle_rad`` of the axis (a flat face under the whole
-        lip). A ray starting inside the body (the cup pressed in) counts as meeting it."""
+        """Would the cup seal on ``body_id``? Every probe point on a ring just inside the cup's
+        lip must lie within ``seal_max_gap_m`` of that body's surface (or in it: the cup pressed
+        in), with the surface normal there within ``seal_max_normal_angle_rad`` of the cup axis:
+        a flat face under the whole lip. Probes are tiny spheres queried against the body alone
+        (shape-to-body closest points), so the cup itself and other bodies never interfere."""
         cfg = self.config
+        cid = self.client_id
+        if self._probe_shape is None:
+            self._probe_shape = p.createCollisionShape(
+                p.GEOM_SPHERE, radius=1e-4, physicsClientId=cid
+            )
         tool = self.arm.tool_pose()
         R = tool.rotation_matrix
         x_axis, y_axis, axis = R[:, 0], R[:, 1], R[:, 2]
         radius = cfg.seal_ring_fraction * self.arm.spec.tool.cup_radius_m
-        starts, ends = [], []
+        cos_limit = float(np.cos(cfg.seal_max_normal_angle_rad))
         for k in range(cfg.seal_rays):
             angle = 2.0 * np.pi * k / cfg.seal_rays
             point = tool.position_array + radius * (np.cos(angle) * x_axis + np.sin(angle) * y_axis)
-            start = point + 1e-4 * axis
-            starts.append(start.tolist())
-            ends.append((start + cfg.seal_max_gap_m * axis).tolist())
-        hits = p.rayTestBatch(starts, ends, physicsClientId=self.client_id)
-        cos_limit = float(np.cos(cfg.seal_max_normal_angle_rad))
-        for k, hit in enumerate(hits):
-            if hit[0] != body_id:
-                other = "nothing" if hit[0] < 0 else f"body {hit[0]}"
-                return False, f"lip point {k} meets {other}"
-            if hit[2] > 1e-6 and float(-np.asarray(hit[4]) @ axis) < cos_limit:
+            found = p.getClosestPoints(
+                bodyA=body_id,
+                bodyB=-1,
+                distance=cfg.seal_max_gap_m,
+                collisionShapeB=self._probe_shape,
+                collisionShapePositionB=point.tolist(),
+                physicsClientId=cid,
+            )
+            if not found:
+                return False, f"lip point {k} is off the face (leak)"
+            best = min(found, key=lambda c: c[8])
+            if float(np.asarray(best[7]) @ axis) < cos_limit:
                 return False, f"lip point {k} on a surface tilted from the cup axis"
         return True, "sealed"
 

@@ -1,0 +1,1043 @@
+"""Execute a plan with one or two simulated UR5e arms: open loop, closed loop, with faults.
+
+Real physics throughout: the initial scene is spawned in a :class:`~scl.sim.world.World`, the
+arms move only through their joint motors (240 Hz), objects move only when the suction cup holds
+them or when something pushes them; nothing is teleported and no mass is changed.
+
+**Open loop** executes every step once: the route of each object (direct, or via re-grasps on
+the table; :mod:`scl.execution.regrasp`) is planned from the plan's pick pose and what the
+executor believes about the world (the plan's poses, updated with the commanded place poses).
+The only sensing is local: after putting an object down for a re-grasp, its new pose is read
+back before picking it again (``observe_regrasp``), as a robot would look at what it just set
+down.
+
+**Closed loop** re-observes the whole scene after every place (an :class:`Observer`; the
+simulator oracle until perception is plugged in), compares every placed object with its target
+(the contract's thresholds scaled by ``correction_fraction``), and corrects: objects resting on
+an object to fix are moved off to the table first, the object is re-picked from where it is and
+re-placed, the others are put back. A lost grip or a failed pick is re-planned from the observed
+pose. Retries are bounded per object and per episode; every corrective action counts as a step.
+
+**Two arms** share one clock: each arm runs a program (a generator advanced once per simulation
+step, :mod:`scl.execution.motion`); an object may be started once all its supports are placed,
+so steps of one level and of independent substructures run at the same time. Before any
+trajectory starts it is checked, time-indexed, against the other arm's committed trajectory
+(both arms and what they hold keep ``arm_clearance_m`` apart, the other arm holding its last
+configuration after its commitment ends); a trajectory that would come too close waits. This is
+a reservation scheme on swept volumes in time: the arms never collide by construction.
+
+**Budgets**: a simulated-time budget (per object) and a wall-time budget end an episode with a
+recorded failure instead of hanging.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Generator, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import pybullet as p
+
+from scl.core.errors import SclError
+from scl.core.geometry import Pose, quat_multiply, yaw_quat
+from scl.core.scene import SceneSpec
+from scl.execution.legs import (
+    LegConfig,
+    LegPlan,
+    object_top_z,
+    retreat_pose,
+    solve_leg,
+    upright,
+)
+from scl.execution.motion import (
+    MotionOutcome,
+    Trajectory,
+    follow,
+    joint_trajectory,
+    linear_trajectory,
+    wait,
+)
+from scl.execution.observer import Observer, OracleObserver
+from scl.execution.planning_scene import Held, Margins, PlanningScene
+from scl.execution.regrasp import RouteFinder, SearchConfig
+from scl.execution.result import (
+    IN_PLACE_ORIENTATION,
+    IN_PLACE_POSITION_M,
+    ActionRecord,
+    EpisodeResult,
+    evaluate_objects,
+    object_errors,
+)
+from scl.objects.catalog import get_class
+from scl.planning.plan import Plan
+from scl.sim.robot.arm import HOME_Q_RAD, UR5eArm
+from scl.sim.robot.suction import SuctionConfig, SuctionGripper
+from scl.sim.robot.ur5e_model import ANGLED_SUCTION_TOOL, SuctionToolSpec, UR5eSpec
+from scl.sim.world import World
+
+ONE_ARM_BASES = (Pose((-0.5, 0.0, 0.0), tuple(float(v) for v in yaw_quat(math.pi))),)
+"""The release's base position, facing +x (the build area)."""
+TWO_ARM_BASES = (
+    Pose((-0.5, 0.0, 0.0), tuple(float(v) for v in yaw_quat(math.pi))),
+    Pose((0.5, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)),
+)
+"""Two arms facing each other across the build area."""
+
+
+class ExecutionError(SclError):
+    """The plan cannot be executed (detected before any motion)."""
+
+
+class _BudgetExceededError(Exception):
+    pass
+
+
+@dataclass(frozen=True)
+class FaultConfig:
+    """Faults injected to test recovery (all off by default).
+
+    ``grip_loss_probability``: chance that the vacuum fails during one transport (at a uniformly
+    random moment of it). ``nudges``: placed objects pushed sideways per episode (a horizontal
+    force pulse worth ``nudge_speed_m_s`` over ``nudge_duration_s``, on a random placed object,
+    right after a random place). ``placement_noise_*``: σ of a horizontal offset and of a yaw
+    added to every commanded placement (calibration error).
+    """
+
+    grip_loss_probability: float = 0.0
+    nudges: int = 0
+    nudge_speed_m_s: float = 0.35
+    nudge_duration_s: float = 0.05
+    placement_noise_position_m: float = 0.0
+    placement_noise_yaw_rad: float = 0.0
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class ExecutorConfig:
+    """How an episode is executed."""
+
+    arms: int = 1
+    closed_loop: bool = False
+    base_poses: tuple[Pose, ...] | None = None
+    tool: SuctionToolSpec = ANGLED_SUCTION_TOOL
+    suction: SuctionConfig = field(default_factory=lambda: SuctionConfig(max_force_n=6.8))
+    leg: LegConfig = field(default_factory=LegConfig)
+    search: SearchConfig = field(default_factory=SearchConfig)
+    margins: Margins = field(default_factory=Margins)
+    correction_fraction: float = 0.8
+    """Closed loop: re-place an object when its error exceeds this share of the contract's
+    in-place thresholds (so later drift keeps it in place)."""
+    max_corrections_per_object: int = 3
+    max_actions_per_object: float = 6.0
+    sim_time_per_object_s: float = 60.0
+    wall_budget_s: float = 1800.0
+    observe_regrasp: bool = True
+    rest_timeout_s: float = 1.5
+    rest_speed_m_s: float = 2e-3
+    arm_clearance_m: float = 0.05
+    reservation_every_steps: int = 6
+    max_wait_s: float = 40.0
+    regrasp_area_xy: tuple[tuple[float, float], tuple[float, float]] = (
+        (-0.21, 0.21),
+        (-0.40, -0.22),
+    )
+    """Rectangle (x range, y range) of re-grasp spots: the free −y side of the table."""
+    regrasp_spacing_m: float = 0.07
+
+    def bases(self) -> tuple[Pose, ...]:
+        if self.base_poses is not None:
+            if len(self.base_poses) != self.arms:
+                raise ValueError(f"{self.arms} arms but {len(self.base_poses)} base poses")
+            return self.base_poses
+        if self.arms == 1:
+            return ONE_ARM_BASES
+        if self.arms == 2:
+            return TWO_ARM_BASES
+        raise ValueError("1 or 2 arms")
+
+
+@dataclass
+class _Commit:
+    start_tick: int
+    trajectory: Trajectory
+    held: Held | None
+
+    def q_at(self, tick: int) -> np.ndarray:
+        k = min(max(tick - self.start_tick, 0), len(self.trajectory) - 1)
+        return self.trajectory.q_rad[k]
+
+
+@dataclass
+class _Task:
+    object_id: int
+    kind: str  # place | correction | clear
+    goal: Pose
+    goal_on_table: bool
+    supports: tuple[int, ...]
+
+
+@dataclass
+class _LegOutcome:
+    picked: bool
+    placed: bool
+    lost: bool
+    reason: str
+
+
+def _translated(pose: Pose, offset) -> Pose:
+    return Pose.from_arrays(
+        pose.position_array + np.asarray(offset, dtype=np.float64), pose.orientation_array
+    )
+
+
+def _at_height(pose: Pose, z_m: float) -> Pose:
+    position = pose.position_array.copy()
+    position[2] = z_m
+    return Pose.from_arrays(position, pose.orientation_array)
+
+
+def _lowest_z(shape: str, pose: Pose) -> float:
+    return float(np.min(pose.transform_points(get_class(shape).mesh.vertices)[:, 2]))
+
+
+class Episode:
+    """One execution of one plan in a fresh world (see the module docstring)."""
+
+    def __init__(
+        self,
+        plan: Plan,
+        initial: SceneSpec,
+        target: SceneSpec | None = None,
+        config: ExecutorConfig | None = None,
+        faults: FaultConfig | None = None,
+        observer: Observer | None = None,
+    ) -> None:
+        self.plan = plan
+        self.initial = initial
+        self.target = target
+        self.cfg = config if config is not None else ExecutorConfig()
+        self.faults = faults if faults is not None else FaultConfig()
+        self.observer = observer if observer is not None else OracleObserver()
+        self.rng = np.random.default_rng(self.faults.seed)
+        self._validate()
+
+    # ================================================================== validation
+
+    def _validate(self) -> None:
+        """Bad input → :class:`ExecutionError` before any motion."""
+        plan, initial, target = self.plan, self.initial, self.target
+        initial_ids = set(initial.ids)
+        if not plan.steps:
+            raise ExecutionError("plan has no steps")
+        for s in plan.steps:
+            if s.initial_object not in initial_ids:
+                raise ExecutionError(
+                    f"plan step {s.step}: initial object {s.initial_object} is not in the "
+                    "initial scene"
+                )
+            if target is not None:
+                if s.target_object not in set(target.ids):
+                    raise ExecutionError(
+                        f"plan step {s.step}: target object {s.target_object} is not in the "
+                        "target scene"
+                    )
+                a, b = initial.object(s.initial_object).shape, target.object(s.target_object).shape
+                if a != b:
+                    raise ExecutionError(
+                        f"plan step {s.step}: initial object {s.initial_object} is a {a}, target "
+                        f"object {s.target_object} a {b}"
+                    )
+            shape = initial.object(s.initial_object).shape
+            low = _lowest_z(shape, s.place_pose)
+            if low < -1e-3:
+                raise ExecutionError(
+                    f"plan step {s.step}: place pose puts object {s.target_object} "
+                    f"{-1000 * low:.1f} mm under the table"
+                )
+        if target is not None:
+            order = {s.target_object: s.step for s in plan.steps}
+            for a, b in target.dependencies:
+                if a in order and b in order and order[a] < order[b]:
+                    raise ExecutionError(
+                        f"plan out of dependency order: object {a} (step {order[a]}) rests on "
+                        f"object {b} (step {order[b]})"
+                    )
+        self._check_reach()
+
+    def _check_reach(self) -> None:
+        """Every place position must be reachable with the cup pointing down by some arm."""
+        spec = UR5eSpec(tool=self.cfg.tool)
+        client = p.connect(p.DIRECT)
+        try:
+            arms = [UR5eArm(client, base, spec=spec) for base in self.cfg.bases()]
+            for s in self.plan.steps:
+                top = object_top_z(self.initial.object(s.initial_object).shape, s.place_pose)
+                position = [s.place_pose.position[0], s.place_pose.position[1], top]
+                ok = False
+                for arm in arms:
+                    for k in range(8):
+                        tool = Pose.from_arrays(
+                            position,
+                            quat_multiply(yaw_quat(k * math.pi / 4), [1.0, 0.0, 0.0, 0.0]),
+                        )
+                        if arm.solve_ik(tool, HOME_Q_RAD) is not None:
+                            ok = True
+                            break
+                    if ok:
+                        break
+                if not ok:
+                    raise ExecutionError(
+                        f"plan step {s.step}: place pose of object {s.target_object} at "
+                        f"({position[0]:.3f}, {position[1]:.3f}, {position[2]:.3f}) m is out of "
+                        "reach"
+                    )
+        finally:
+            p.disconnect(physicsClientId=client)
+
+    # ================================================================== set-up
+
+    def _setup(self) -> None:
+        cfg = self.cfg
+        self.world = World()
+        self.world.spawn_scene(self.initial)
+        spec = UR5eSpec(tool=cfg.tool)
+        self.arms: list[UR5eArm] = []
+        self.grippers: list[SuctionGripper] = []
+        for base in cfg.bases():
+            arm = UR5eArm(self.world.client_id, base, spec=spec)
+            self.arms.append(arm)
+            self.grippers.append(
+                SuctionGripper(
+                    self.world.client_id, arm, cfg.suction, ignore_body_ids=(self.world.table_id,)
+                )
+            )
+        self.scene = PlanningScene(spec, cfg.bases())
+        for i, arm in enumerate(self.arms):
+            self.scene.set_arm(i, arm.joint_positions())
+        spots = self._regrasp_spots()
+        self.finders = [
+            RouteFinder(arm, i, self.scene, cfg.leg, cfg.search, spots[i], cfg.margins)
+            for i, arm in enumerate(self.arms)
+        ]
+        self.shapes = {o.id: o.shape for o in self.initial.objects}
+        self.correspondence = {s.target_object: s.initial_object for s in self.plan.steps}
+        self.goal = {s.initial_object: s.place_pose for s in self.plan.steps}
+        self.step_of = {s.initial_object: s for s in self.plan.steps}
+        t2i = self.correspondence
+        supports: dict[int, list[int]] = {s.initial_object: [] for s in self.plan.steps}
+        deps = list(self.plan.dependencies)
+        if self.target is not None:
+            deps = sorted(set(deps) | set(self.target.dependencies))
+        for a, b in deps:
+            if a in t2i and b in t2i:
+                supports[t2i[a]].append(t2i[b])
+        self.supports = {k: tuple(v) for k, v in supports.items()}
+        self.belief: dict[int, Pose] = {s.initial_object: s.pick_pose for s in self.plan.steps}
+        for o in self.initial.objects:
+            self.belief.setdefault(o.id, o.pose)
+        self.status: dict[int, str] = {oid: "todo" for oid in self.goal}
+        self.kind: dict[int, str] = {oid: "place" for oid in self.goal}
+        self.retries: dict[int, int] = {oid: 0 for oid in self.goal}
+        self.active: dict[int, int | None] = {i: None for i in range(len(self.arms))}
+        self.active_goals: dict[int, list[Pose]] = {i: [] for i in range(len(self.arms))}
+        self.holding: dict[int, tuple[int, np.ndarray] | None] = {
+            i: None for i in range(len(self.arms))
+        }
+        self.pending_clear: list[int] = []
+        self.actions: list[ActionRecord] = []
+        self.events: list[str] = []
+        self.fault_counts = {"grip_losses": 0, "nudges": 0, "noisy_placements": 0}
+        self.tick = 0
+        n = len(self.goal)
+        self.sim_budget_ticks = int((cfg.sim_time_per_object_s * n + 30.0) * 240)
+        self.max_actions = math.ceil(cfg.max_actions_per_object * n) + 4
+        self.wall_start = time.perf_counter()
+        self.commits = {
+            i: _Commit(0, Trajectory(arm.joint_positions()[None], np.zeros((1, 6))), None)
+            for i, arm in enumerate(self.arms)
+        }
+        self._drop_at: dict[int, int] = {}
+        self._nudge: tuple[int, np.ndarray, int] | None = None
+        places = max(1, n - 1)
+        self._nudge_after = sorted(
+            int(self.rng.integers(1, places + 1)) for _ in range(self.faults.nudges)
+        )
+        self._final_places = 0
+
+    def _regrasp_spots(self) -> list[list[tuple[float, float]]]:
+        (x0, x1), (y0, y1) = self.cfg.regrasp_area_xy
+        step = self.cfg.regrasp_spacing_m
+        xs = np.arange(x0, x1 + 1e-9, step)
+        ys = np.arange(y0, y1 - 1e-9, -step) if y1 < y0 else np.arange(y0, y1 + 1e-9, step)
+        spots = [(float(x), float(y)) for y in ys for x in xs]
+        if len(self.arms) == 1:
+            return [spots]
+        out = []
+        for arm in self.arms:
+            side = float(np.sign(arm.base_pose.position[0]))
+            out.append([s for s in spots if s[0] * side >= -1e-9])
+        return out
+
+    def _close(self) -> None:
+        for arm in getattr(self, "arms", []):
+            arm.close()
+        if hasattr(self, "scene"):
+            self.scene.close()
+        if hasattr(self, "world"):
+            self.world.close()
+
+    # ================================================================== clock
+
+    def _step(self) -> None:
+        """Advance the world one step (faults applied, budgets enforced)."""
+        if self._nudge is not None:
+            body, force, left = self._nudge
+            com = p.getBasePositionAndOrientation(body, physicsClientId=self.world.client_id)[0]
+            p.applyExternalForce(
+                body, -1, force.tolist(), com, p.WORLD_FRAME, physicsClientId=self.world.client_id
+            )
+            self._nudge = (body, force, left - 1) if left > 1 else None
+        for i, tick in list(self._drop_at.items()):
+            if self.tick >= tick:
+                del self._drop_at[i]
+                if self.grippers[i].holding():
+                    self.grippers[i].drop()
+                    self.fault_counts["grip_losses"] += 1
+                    self.events.append(f"t={self.tick / 240:.2f}s arm {i}: vacuum lost (injected)")
+        self.world.step(1)
+        self.tick += 1
+        if self.tick >= self.sim_budget_ticks:
+            raise _BudgetExceededError(
+                f"simulated-time budget of {self.sim_budget_ticks / 240:.0f} s used up"
+            )
+        if self.tick % 240 == 0 and time.perf_counter() - self.wall_start > self.cfg.wall_budget_s:
+            raise _BudgetExceededError(
+                f"wall-time budget of {self.cfg.wall_budget_s:.0f} s used up"
+            )
+
+    def _schedule(self, programs: dict[int, Generator]) -> None:
+        while programs:
+            for i in list(programs):
+                try:
+                    next(programs[i])
+                except StopIteration:
+                    del programs[i]
+            if programs:
+                self._step()
+
+    # ================================================================== run
+
+    def run(self) -> EpisodeResult:
+        failure = None
+        self._setup()
+        try:
+            programs = {i: self._arm_program(i) for i in range(len(self.arms))}
+            try:
+                self._schedule(programs)
+            except _BudgetExceededError as exc:
+                failure = str(exc)
+                for gen in programs.values():
+                    gen.close()
+            if failure is None:
+                left = [oid for oid, st in self.status.items() if st != "placed"]
+                if left:
+                    failure = f"{len(left)} object(s) not placed: " + ", ".join(
+                        f"{oid} ({self.status[oid]})" for oid in left[:4]
+                    )
+            for g in self.grippers:
+                g.release()
+            self._settle(2.0)
+            return self._result(failure)
+        finally:
+            self._close()
+
+    def _settle(self, seconds: float) -> None:
+        for _ in range(int(seconds * 240 / 12)):
+            for _ in range(12):
+                self.world.step(1)
+                self.tick += 1
+            speeds = self.world.speeds().values()
+            if all(
+                v < self.cfg.rest_speed_m_s and w < 10 * self.cfg.rest_speed_m_s for v, w in speeds
+            ):
+                return
+
+    def _result(self, failure: str | None) -> EpisodeResult:
+        achieved = self.world.poses()
+        if self.target is not None:
+            objects = evaluate_objects(self.target, self.correspondence, achieved)
+        else:
+            pseudo = SceneSpec(
+                tuple(
+                    replace(
+                        self.initial.object(s.initial_object), id=s.target_object, pose=s.place_pose
+                    )
+                    for s in self.plan.steps
+                )
+            )
+            objects = evaluate_objects(pseudo, self.correspondence, achieved)
+        return EpisodeResult(
+            planner=self.plan.planner,
+            num_objects=len(objects),
+            objects=objects,
+            actions=self.actions,
+            sim_time_s=self._makespan_s(),
+            wall_time_s=time.perf_counter() - self.wall_start,
+            arms=len(self.arms),
+            closed_loop=self.cfg.closed_loop,
+            failure=failure,
+            events=self.events,
+            faults=dict(self.fault_counts),
+        )
+
+    def _makespan_s(self) -> float:
+        ends = [a.end_s for a in self.actions]
+        return max(ends) if ends else 0.0
+
+    # ================================================================== tasks
+
+    def _now_s(self) -> float:
+        return self.tick / 240.0
+
+    def _sitting_on(self, oid: int) -> list[int]:
+        """Objects believed to rest on ``oid`` (their bottom at its top, footprints overlapping)."""
+        shape = self.shapes[oid]
+        verts = self.belief[oid].transform_points(get_class(shape).mesh.vertices)
+        top = float(verts[:, 2].max())
+        lo, hi = verts[:, :2].min(axis=0), verts[:, :2].max(axis=0)
+        out = []
+        for other, pose in self.belief.items():
+            if other == oid or self._held_by_any(other):
+                continue
+            v = pose.transform_points(get_class(self.shapes[other]).mesh.vertices)
+            bottom = float(v[:, 2].min())
+            if abs(bottom - top) > 0.006:
+                continue
+            olo, ohi = v[:, :2].min(axis=0), v[:, :2].max(axis=0)
+            if np.all(olo < hi - 0.003) and np.all(ohi > lo + 0.003):
+                out.append(other)
+        return out
+
+    def _held_by_any(self, oid: int) -> bool:
+        return any(h is not None and h[0] == oid for h in self.holding.values())
+
+    def _next_task(self, arm_index: int) -> _Task | None:
+        busy = {o for o in self.active.values() if o is not None}
+        while self.pending_clear:
+            oid = self.pending_clear[0]
+            if oid in busy:
+                return None
+            self.pending_clear.pop(0)
+            return self._clear_task(oid)
+        ready = []
+        for step in self.plan.steps:
+            oid = step.initial_object
+            if self.status[oid] != "todo" or oid in busy:
+                continue
+            if any(self.status[s] != "placed" for s in self.supports.get(oid, ())):
+                continue
+            # Supports still being worked on by the other arm keep this one waiting.
+            if any(s in busy for s in self.supports.get(oid, ())):
+                continue
+            blockers = [b for b in self._sitting_on(oid) if b not in busy]
+            if self.cfg.closed_loop and blockers:
+                self.pending_clear.extend(b for b in blockers if b not in self.pending_clear)
+                return self._clear_task(self.pending_clear.pop(0))
+            ready.append(step)
+        if not ready:
+            return None
+        if len(self.arms) > 1:
+            side = float(np.sign(self.arms[arm_index].base_pose.position[0]))
+            ready.sort(key=lambda s: (s.level, -side * s.place_pose.position[0], s.step))
+        step = ready[0]
+        oid = step.initial_object
+        return _Task(oid, self.kind[oid], step.place_pose, False, self.supports.get(oid, ()))
+
+    def _clear_task(self, oid: int) -> _Task:
+        """Move ``oid`` off what it stands on, to the table, keeping its orientation."""
+        pose = self.belief[oid]
+        spots = self.finders[0].free_spots(self.belief, oid, pose.position_array[:2])
+        xy = spots[0] if spots else np.array([0.0, -0.3])
+        low = _lowest_z(self.shapes[oid], pose)
+        goal = Pose.from_arrays(
+            [xy[0], xy[1], pose.position[2] - low + 0.0005], pose.orientation_array
+        )
+        if self.status.get(oid) == "placed":
+            self.status[oid] = "todo"
+            self.kind[oid] = "correction"
+        return _Task(oid, "clear", goal, True, ())
+
+    def _work_left(self) -> bool:
+        if self.pending_clear:
+            return True
+        return any(st in ("todo", "active") for st in self.status.values())
+
+    def _arm_program(self, i: int) -> Generator[None, None, None]:
+        arm = self.arms[i]
+        idle = 0
+        while True:
+            if len(self.actions) >= self.max_actions:
+                self.events.append(f"arm {i}: action cap {self.max_actions} reached")
+                return
+            task = self._next_task(i)
+            if task is None:
+                others_busy = any(o is not None for j, o in self.active.items() if j != i)
+                if not self._work_left() or (not others_busy and idle > 2):
+                    return
+                idle += 1 if not others_busy else 0
+                yield from wait(arm, 0.1)
+                continue
+            idle = 0
+            yield from self._do_task(i, task)
+
+    # ================================================================== one task
+
+    def _sync_scene(self, i: int) -> tuple[dict[int, Pose], dict[int, str]]:
+        """Believed poses (minus held objects, plus the other arms' current goals as ghosts)."""
+        poses = {oid: pose for oid, pose in self.belief.items() if not self._held_by_any(oid)}
+        shapes = dict(self.shapes)
+        for j, goals in self.active_goals.items():
+            oid = self.active[j]
+            if j == i or oid is None:
+                continue
+            for k, goal in enumerate(goals):
+                key = 100_000 + 1000 * j + k
+                poses[key] = goal
+                shapes[key] = self.shapes[oid]
+        self.scene.sync_objects(shapes, poses)
+        return poses, shapes
+
+    def _noisy(self, goal: Pose) -> Pose:
+        f = self.faults
+        if f.placement_noise_position_m <= 0 and f.placement_noise_yaw_rad <= 0:
+            return goal
+        self.fault_counts["noisy_placements"] += 1
+        dxy = self.rng.normal(0.0, f.placement_noise_position_m, 2)
+        dyaw = float(self.rng.normal(0.0, f.placement_noise_yaw_rad))
+        q = quat_multiply(yaw_quat(dyaw), goal.orientation_array)
+        return Pose.from_arrays(goal.position_array + np.array([dxy[0], dxy[1], 0.0]), q)
+
+    def _on_table(self, oid: int) -> bool:
+        return _lowest_z(self.shapes[oid], self.belief[oid]) < 0.004
+
+    def _do_task(self, i: int, task: _Task) -> Generator[None, None, None]:
+        oid = task.object_id
+        self.active[i] = oid
+        was = self.status.get(oid)
+        if oid in self.status:
+            self.status[oid] = "active"
+        try:
+            yield from self._do_task_inner(i, task)
+        finally:
+            self.active[i] = None
+            self.active_goals[i] = []
+            if oid in self.status and self.status[oid] == "active":
+                self.status[oid] = was if was != "active" else "todo"
+
+    def _give_up_or_retry(self, oid: int, reason: str) -> None:
+        self.retries[oid] = self.retries.get(oid, 0) + 1
+        self.events.append(f"t={self._now_s():.2f}s object {oid}: {reason}")
+        if not self.cfg.closed_loop or self.retries[oid] > self.cfg.max_corrections_per_object:
+            self.status[oid] = "failed"
+        else:
+            self.status[oid] = "todo"
+            self.kind[oid] = "correction"
+
+    def _do_task_inner(self, i: int, task: _Task) -> Generator[None, None, None]:
+        arm = self.arms[i]
+        oid = task.object_id
+        poses, shapes = self._sync_scene(i)
+        goal = task.goal if task.kind == "clear" else self._noisy(task.goal)
+        finder = self.finders[i]
+        route = finder.find(
+            arm.joint_positions(),
+            oid,
+            self.shapes[oid],
+            self.belief[oid],
+            self._on_table(oid),
+            goal,
+            task.supports,
+            poses,
+            shapes,
+            goal_on_table=task.goal_on_table,
+        )
+        if isinstance(route, str):
+            if task.kind == "clear":
+                self.events.append(f"object {oid}: cannot clear it: {route}")
+                return
+            self._give_up_or_retry(oid, f"no route: {route}")
+            return
+        self.active_goals[i] = [leg.leg.place_pose for leg in route.legs]
+        legs = list(route.legs)
+        for k, plan in enumerate(legs):
+            if k > 0:
+                poses, shapes = self._sync_scene(i)
+                again = self._replan_leg(i, plan)
+                if isinstance(again, str):
+                    route2 = finder.find(
+                        arm.joint_positions(),
+                        oid,
+                        self.shapes[oid],
+                        self.belief[oid],
+                        self._on_table(oid),
+                        goal,
+                        task.supports,
+                        poses,
+                        shapes,
+                        goal_on_table=task.goal_on_table,
+                    )
+                    if isinstance(route2, str):
+                        self._give_up_or_retry(oid, f"re-grasp re-plan failed: {route2}")
+                        return
+                    again = route2.legs[0]
+                    legs[k + 1 :] = list(route2.legs[1:])
+                plan = again
+            kind = "regrasp" if plan.leg.to_table and task.kind != "clear" else task.kind
+            start = self._now_s()
+            outcome = yield from self._execute_leg(i, plan)
+            self.actions.append(
+                ActionRecord(i, oid, kind, outcome.placed, outcome.reason, start, self._now_s())
+            )
+            if not outcome.placed:
+                yield from self._after_failure(i, oid, outcome)
+                return
+            if plan.leg.to_table or self.cfg.closed_loop:
+                yield from self._wait_rest(i, oid)
+                self.belief[oid] = self.observer.observe(self.world).poses[oid]
+            else:
+                self.belief[oid] = plan.leg.place_pose
+            if k == len(legs) - 1:
+                break
+        if task.kind == "clear":
+            return
+        self.status[oid] = "placed"
+        self._final_places += 1
+        self._maybe_nudge()
+        if self.cfg.closed_loop:
+            yield from self._wait_rest(i, None)
+            self._verify()
+
+    def _replan_leg(self, i: int, plan: LegPlan) -> LegPlan | str:
+        """The same grasp choice from the object's newly observed pose."""
+        leg = replace(plan.leg, pick_pose=self.belief[plan.leg.object_id])
+        top = max(
+            (
+                object_top_z(self.shapes[o], pose)
+                for o, pose in self.belief.items()
+                if o != leg.object_id
+            ),
+            default=0.0,
+        )
+        return solve_leg(
+            self.arms[i],
+            i,
+            self.scene,
+            self.arms[i].joint_positions(),
+            leg,
+            top,
+            self.cfg.leg,
+            self.cfg.margins,
+        )
+
+    def _after_failure(self, i: int, oid: int, outcome: _LegOutcome) -> Generator[None, None, None]:
+        if self.cfg.closed_loop or outcome.lost:
+            yield from self._wait_rest(i, None)
+            sighting = self.observer.observe(self.world)
+            self.belief.update(sighting.poses)
+        self._give_up_or_retry(oid, outcome.reason)
+        if self.cfg.closed_loop:
+            self._verify()
+
+    def _wait_rest(self, i: int, oid: int | None) -> Generator[None, None, None]:
+        cid = self.world.client_id
+
+        def at_rest() -> bool:
+            ids = [oid] if oid is not None else list(self.world.objects)
+            for o in ids:
+                body = self.world.objects[o].body_id
+                if self._held_by_any(o):
+                    continue
+                v, w = p.getBaseVelocity(body, physicsClientId=cid)
+                if (
+                    np.linalg.norm(v) > self.cfg.rest_speed_m_s
+                    or np.linalg.norm(w) > 10 * self.cfg.rest_speed_m_s
+                ):
+                    return False
+            return True
+
+        yield from wait(self.arms[i], self.cfg.rest_timeout_s, at_rest)
+
+    def _verify(self) -> None:
+        """Closed loop: observe everything, queue corrections of placed objects that are off."""
+        sighting = self.observer.observe(self.world)
+        self.belief.update(sighting.poses)
+        frac = self.cfg.correction_fraction
+        busy = {o for o in self.active.values() if o is not None}
+        for oid, st in self.status.items():
+            if st != "placed" or oid in busy:
+                continue
+            dp, _, ds, _ = object_errors(self.shapes[oid], self.belief[oid], self.goal[oid])
+            if dp > frac * IN_PLACE_POSITION_M or ds > frac * IN_PLACE_ORIENTATION:
+                self.retries[oid] += 1
+                self.events.append(
+                    f"t={self._now_s():.2f}s object {oid} off by {1000 * dp:.1f} mm / {ds:.3f}: "
+                    "correcting"
+                )
+                if self.retries[oid] > self.cfg.max_corrections_per_object:
+                    self.status[oid] = "failed"
+                else:
+                    self.status[oid] = "todo"
+                    self.kind[oid] = "correction"
+
+    def _maybe_nudge(self) -> None:
+        if not self._nudge_after or self._final_places < self._nudge_after[0]:
+            return
+        self._nudge_after.pop(0)
+        placed = [o for o, st in self.status.items() if st == "placed" and not self._held_by_any(o)]
+        if not placed:
+            return
+        oid = placed[int(self.rng.integers(len(placed)))]
+        body = self.world.objects[oid].body_id
+        mass = p.getDynamicsInfo(body, -1, physicsClientId=self.world.client_id)[0]
+        angle = float(self.rng.uniform(0, 2 * math.pi))
+        steps = max(1, round(self.faults.nudge_duration_s * 240))
+        force = mass * self.faults.nudge_speed_m_s / self.faults.nudge_duration_s
+        self._nudge = (body, np.array([math.cos(angle), math.sin(angle), 0.0]) * force, steps)
+        self.fault_counts["nudges"] += 1
+        self.events.append(f"t={self._now_s():.2f}s nudged object {oid} (injected)")
+
+    # ================================================================== motions
+
+    def _held(self, i: int) -> Held | None:
+        h = self.holding[i]
+        return None if h is None else Held(self.shapes[h[0]], h[1])
+
+    def _reserve(self, i: int, traj: Trajectory) -> bool:
+        """Two arms: commit ``traj`` if it keeps clear of the other arm's commitment."""
+        held = self._held(i)
+        if len(self.arms) > 1:
+            t0 = self.tick
+            every = self.cfg.reservation_every_steps
+            for j, commit in self.commits.items():
+                if j == i:
+                    continue
+                horizon = max(len(traj), commit.start_tick + len(commit.trajectory) - t0)
+                ks = [*range(0, horizon, every), horizon - 1]
+                for k in ks:
+                    qi = traj.q_rad[min(k, len(traj) - 1)]
+                    qj = commit.q_at(t0 + k)
+                    if not self.scene.arms_clear(
+                        {i: qi, j: qj}, {i: held, j: commit.held}, self.cfg.arm_clearance_m
+                    ):
+                        return False
+        self.commits[i] = _Commit(self.tick, traj, held)
+        return True
+
+    def _hold_commit(self, i: int) -> None:
+        q = self.arms[i].joint_positions()
+        self.commits[i] = _Commit(self.tick, Trajectory(q[None], np.zeros((1, 6))), self._held(i))
+
+    def _move(
+        self, i: int, traj: Trajectory | str, stop=None
+    ) -> Generator[None, None, MotionOutcome]:
+        if isinstance(traj, str):
+            return MotionOutcome(False, traj, 0)
+        arm = self.arms[i]
+        waited = 0.0
+        while not self._reserve(i, traj):
+            yield from wait(arm, 0.05)
+            waited += 0.05
+            if waited > self.cfg.max_wait_s:
+                return MotionOutcome(False, "waited too long for the other arm", 0)
+            # The world may have changed while waiting: re-plan straight from where we are.
+        out = yield from follow(arm, traj, stop=stop)
+        self._hold_commit(i)
+        return out
+
+    def _execute_leg(self, i: int, plan: LegPlan) -> Generator[None, None, _LegOutcome]:
+        arm, grip, cfg = self.arms[i], self.grippers[i], self.cfg.leg
+        leg = plan.leg
+        oid = leg.object_id
+        body = self.world.objects[oid].body_id
+        hover = plan.hover_z_m
+
+        def fail(reason: str, picked=False, lost=False) -> _LegOutcome:
+            return _LegOutcome(picked, False, lost, reason)
+
+        tool = arm.tool_pose()
+        if tool.position[2] < hover - 0.002:
+            out = yield from self._move(
+                i,
+                linear_trajectory(
+                    arm, arm.joint_positions(), _at_height(tool, hover), cfg.lift_speed_m_s
+                ),
+            )
+            if not out.success:
+                return fail(f"rise: {out.reason}")
+        out = yield from self._move(
+            i,
+            joint_trajectory(arm, arm.joint_positions(), plan.q_above_pick, cfg.joint_speed_rad_s),
+        )
+        if not out.success:
+            return fail(f"to the pick: {out.reason}")
+        out = yield from self._move(
+            i, linear_trajectory(arm, arm.joint_positions(), plan.tool_pre, cfg.descend_speed_m_s)
+        )
+        if not out.success:
+            return fail(f"down to the pre-grasp: {out.reason}")
+        normal = -plan.tool_grasp.rotation_matrix[:, 2]
+        slow = _translated(plan.tool_grasp, normal * cfg.slow_zone_m)
+        past = _translated(plan.tool_grasp, -normal * cfg.overshoot_m)
+        touched = False
+        for target, speed in ((slow, cfg.descend_speed_m_s), (past, cfg.contact_speed_m_s)):
+            out = yield from self._move(
+                i, linear_trajectory(arm, arm.joint_positions(), target, speed), grip.cup_in_contact
+            )
+            if not out.success:
+                yield from self._back_off(i, hover)
+                return fail(f"approach: {out.reason}")
+            if out.stopped_early:
+                touched = True
+                break
+        if not touched:
+            yield from self._back_off(i, hover)
+            return fail("approach: no contact")
+        activation = grip.activate()
+        if not activation.success or activation.body_id != body:
+            if activation.success:
+                grip.release()
+            yield from self._back_off(i, hover)
+            why = activation.reason if not activation.success else "gripped the wrong body"
+            return fail(f"suction: {why}")
+        T_tool_com = grip.T_tool_object
+        T_tool_object = T_tool_com.as_matrix() @ self.world.objects[oid].T_com_object
+        self.holding[i] = (oid, T_tool_object)
+        self._hold_commit(i)
+
+        def lost() -> bool:
+            return not grip.check_grip().holding
+
+        def lowered() -> bool:
+            return lost() or grip.held_body_in_contact()
+
+        try:
+            tool = arm.tool_pose()
+            out = yield from self._move(
+                i,
+                linear_trajectory(
+                    arm, arm.joint_positions(), _at_height(tool, hover), cfg.lift_speed_m_s
+                ),
+                lost,
+            )
+            if not out.success or not grip.holding():
+                grip.release()
+                return fail(
+                    "lift: " + ("grip lost" if out.success else out.reason), picked=True, lost=True
+                )
+            release_goal = _translated(leg.place_pose, [0.0, 0.0, cfg.release_height_m])
+            tool_release = Pose.from_matrix(release_goal.as_matrix() @ np.linalg.inv(T_tool_object))
+            q_above = arm.solve_ik(
+                _at_height(tool_release, hover), plan.q_above_place, accept=upright(arm)
+            )
+            if q_above is None:
+                q_above = plan.q_above_place
+                tool_release = plan.tool_release
+            transport = joint_trajectory(arm, arm.joint_positions(), q_above, cfg.joint_speed_rad_s)
+            if (
+                self.faults.grip_loss_probability > 0
+                and self.rng.random() < self.faults.grip_loss_probability
+            ):
+                self._drop_at[i] = self.tick + int(self.rng.integers(1, max(2, len(transport))))
+            out = yield from self._move(i, transport, lost)
+            if not out.success or not grip.holding():
+                grip.release()
+                return fail(
+                    "transport: " + ("grip lost" if out.success else out.reason),
+                    picked=True,
+                    lost=True,
+                )
+            near = _translated(tool_release, [0.0, 0.0, cfg.slow_zone_m])
+            for target, speed in (
+                (near, cfg.descend_speed_m_s),
+                (tool_release, cfg.contact_speed_m_s),
+            ):
+                out = yield from self._move(
+                    i, linear_trajectory(arm, arm.joint_positions(), target, speed), lowered
+                )
+                if not out.success or not grip.holding():
+                    grip.release()
+                    return fail(
+                        "lower: " + ("grip lost" if out.success else out.reason),
+                        picked=True,
+                        lost=True,
+                    )
+                if out.stopped_early:
+                    break
+            yield from wait(arm, 0.15)
+            if not grip.check_grip().holding:
+                return fail("grip lost before release", picked=True, lost=True)
+            self._drop_at.pop(i, None)
+            grip.release()
+        finally:
+            self.holding[i] = None
+            self._drop_at.pop(i, None)
+            self._hold_commit(i)
+        yield from wait(arm, 0.15)
+        back = retreat_pose(arm.tool_pose(), cfg.retreat_m)
+        out = yield from self._move(
+            i, linear_trajectory(arm, arm.joint_positions(), back, cfg.lift_speed_m_s)
+        )
+        if out.success:
+            out = yield from self._move(
+                i,
+                linear_trajectory(
+                    arm, arm.joint_positions(), _at_height(back, hover), cfg.lift_speed_m_s
+                ),
+            )
+        if not out.success:
+            self.events.append(f"arm {i}: retreat after placing object {oid}: {out.reason}")
+        return _LegOutcome(True, True, False, "placed")
+
+    def _back_off(self, i: int, hover: float) -> Generator[None, None, None]:
+        arm = self.arms[i]
+        tool = arm.tool_pose()
+        back = retreat_pose(tool, 0.02)
+        yield from self._move(i, linear_trajectory(arm, arm.joint_positions(), back, 0.1))
+        tool = arm.tool_pose()
+        if tool.position[2] < hover - 0.002:
+            yield from self._move(
+                i, linear_trajectory(arm, arm.joint_positions(), _at_height(tool, hover), 0.2)
+            )
+
+
+def execute_plan(
+    plan: Plan,
+    initial: SceneSpec,
+    target: SceneSpec | None = None,
+    config: ExecutorConfig | None = None,
+    faults: FaultConfig | None = None,
+    observer: Observer | None = None,
+) -> EpisodeResult:
+    """Run one episode (see :class:`Episode`); bad input raises :class:`ExecutionError` before
+    any motion, everything else ends in a recorded result."""
+    return Episode(plan, initial, target, config, faults, observer).run()
+
+
+def ideal_two_arm_ratio(levels: Sequence[int]) -> float:
+    """Lower bound of (two-arm makespan / one-arm makespan) from the plan's levels alone:
+    with equal step durations and level-synchronous execution, level k of n_k steps takes
+    ⌈n_k / 2⌉ step slots with two arms instead of n_k."""
+    counts: dict[int, int] = {}
+    for level in levels:
+        counts[level] = counts.get(level, 0) + 1
+    total = sum(counts.values())
+    return sum(math.ceil(n / 2) for n in counts.values()) / max(1, total)
+
+
+def level_counts(plan: Plan) -> Mapping[int, int]:
+    out: dict[int, int] = {}
+    for s in plan.steps:
+        out[s.level] = out.get(s.level, 0) + 1
+    return out

@@ -1,0 +1,382 @@
+"""One *leg*: pick an object by one cup site and put it down at one pose, planned before motion.
+
+A leg is solved into the key arm configurations (above the pick, pre-grasp, grasp, above the
+place, release, retreat) by closed-form IK, each seeded by the previous one so the arm stays on
+one IK branch, and every configuration — and, for the chosen leg, every sampled configuration
+of every motion between them — is checked for collisions in the :class:`PlanningScene`, with the
+held object attached to the tool.
+
+Motion pattern (heights are the tool tip's): rise to the transport height, joint move to above
+the pre-grasp, straight down to the pre-grasp (``pre_grasp_m`` out along the face normal), a
+straight approach along the normal until the cup touches, suction, a vertical lift to the
+transport height, a joint move to above the release, a vertical descent until the held object is
+``release_height_m`` above its goal (stopping early when it touches something), release, a
+straight retreat back along the cup axis, and a vertical rise.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from scl.core.geometry import Pose
+from scl.execution.grasps import CupSite
+from scl.execution.motion import Trajectory, joint_trajectory, linear_trajectory
+from scl.execution.planning_scene import Held, Margins, PlanningScene
+from scl.objects.catalog import get_class
+from scl.sim.robot.arm import UR5eArm
+from scl.sim.robot.ur5e_model import dh_frames
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class LegConfig:
+    """Distances, speeds and check densities of legs."""
+
+    pre_grasp_m: float = 0.03
+    slow_zone_m: float = 0.012
+    overshoot_m: float = 0.008
+    release_height_m: float = 0.003
+    retreat_m: float = 0.03
+    transport_clearance_m: float = 0.03
+    """The held object's lowest possible point stays this far above everything while moving
+    at the transport height."""
+    min_hover_above_m: float = 0.05
+    joint_speed_rad_s: float = 1.5
+    descend_speed_m_s: float = 0.25
+    contact_speed_m_s: float = 0.03
+    lift_speed_m_s: float = 0.25
+    check_every_steps: int = 8
+    """Collision-check every this many trajectory samples (8 steps ≈ 1/30 s)."""
+    max_face_down_z: float = -0.05
+    """A cup site whose outward normal points further down than this (z) cannot be reached."""
+
+
+@dataclass(frozen=True)
+class Leg:
+    """What one pick-and-place of one object should do (object-frame poses, world)."""
+
+    object_id: int
+    shape: str
+    site: CupSite
+    psi_rad: float
+    pick_pose: Pose
+    place_pose: Pose
+    to_table: bool
+    """An intermediate placement on the table (a re-grasp), not the object's goal."""
+    supports: tuple[int, ...] = ()
+    """Objects the placed object will rest on (the table is implied by ``to_table`` or by
+    ``place_pose`` being low)."""
+
+    @property
+    def T_object_tool(self) -> FloatArray:
+        return self.site.T_object_tool(self.psi_rad)
+
+
+@dataclass
+class LegPlan:
+    """A leg with its key configurations solved and checked."""
+
+    leg: Leg
+    hover_z_m: float
+    tool_above_pick: Pose
+    tool_pre: Pose
+    tool_grasp: Pose
+    tool_above_place: Pose
+    tool_release: Pose
+    q_above_pick: FloatArray
+    q_pre: FloatArray
+    q_grasp: FloatArray
+    q_above_place: FloatArray
+    q_release: FloatArray
+    cost: float
+    fully_checked: bool = False
+
+
+def _translated(pose: Pose, offset: FloatArray) -> Pose:
+    return Pose.from_arrays(pose.position_array + offset, pose.orientation_array)
+
+
+def _at_height(pose: Pose, z_m: float) -> Pose:
+    position = pose.position_array.copy()
+    position[2] = z_m
+    return Pose.from_arrays(position, pose.orientation_array)
+
+
+def held_radius_m(shape: str, T_object_tool: FloatArray) -> float:
+    """Largest distance from the tool tip to any point of the object (its reach below the tip
+    in any orientation)."""
+    vertices = get_class(shape).mesh.vertices
+    tip_in_object = T_object_tool[:3, 3]
+    return float(np.max(np.linalg.norm(vertices - tip_in_object, axis=1)))
+
+
+def object_top_z(shape: str, pose: Pose) -> float:
+    """Highest world z of an object at ``pose``."""
+    vertices = get_class(shape).mesh.vertices
+    return float(np.max(pose.transform_points(vertices)[:, 2]))
+
+
+def upright(arm: UR5eArm):
+    """IK filter: elbow above the shoulder and the wrist well above the table (the closed-form
+    IK's nearest-to-seed answer can otherwise be an elbow-down pose under the table)."""
+    T_world_base = arm.T_world_base
+
+    def accept(q: FloatArray) -> bool:
+        z = [float((T_world_base @ f)[2, 3]) for f in dh_frames(q, arm.spec)]
+        return z[2] >= z[1] - 0.02 and min(z[3], z[4], z[5]) >= 0.04
+
+    return accept
+
+
+def retreat_pose(tool_release: Pose, distance_m: float) -> Pose:
+    """The tool moved back along its own axis (away from the released face)."""
+    back = -tool_release.rotation_matrix[:, 2]
+    return _translated(tool_release, back * distance_m)
+
+
+def solve_leg(
+    arm: UR5eArm,
+    arm_index: int,
+    scene: PlanningScene,
+    q_start_rad: FloatArray,
+    leg: Leg,
+    top_z_m: float,
+    cfg: LegConfig,
+    margins: Margins | None = None,
+) -> LegPlan | str:
+    """Key configurations of ``leg`` from ``q_start_rad``, checked at those configurations
+    only (see :func:`check_leg_paths` for the motions between them). ``top_z_m`` is the highest
+    point of everything the arm may pass over (the structure and the staging area)."""
+    T_ot = leg.T_object_tool
+    tool_grasp = Pose.from_matrix(leg.pick_pose.as_matrix() @ T_ot)
+    normal_pick = -tool_grasp.rotation_matrix[:, 2]
+    if normal_pick[2] < cfg.max_face_down_z:
+        return "pick face points down"
+    release_goal = _translated(leg.place_pose, np.array([0.0, 0.0, cfg.release_height_m]))
+    tool_release = Pose.from_matrix(release_goal.as_matrix() @ T_ot)
+    normal_place = -tool_release.rotation_matrix[:, 2]
+    if normal_place[2] < cfg.max_face_down_z:
+        return "place face points down"
+    tool_pre = _translated(tool_grasp, normal_pick * cfg.pre_grasp_m)
+    reach = held_radius_m(leg.shape, T_ot)
+    hover_z = max(
+        top_z_m + reach + cfg.transport_clearance_m,
+        tool_pre.position[2] + cfg.min_hover_above_m,
+        tool_release.position[2] + cfg.min_hover_above_m,
+    )
+    tool_above_pick = _at_height(tool_pre, hover_z)
+    tool_above_place = _at_height(tool_release, hover_z)
+    ok = upright(arm)
+    q_ap = arm.solve_ik(tool_above_pick, q_start_rad, accept=ok)
+    if q_ap is None:
+        return "above the pick: no IK solution"
+    q_pre = arm.solve_ik(tool_pre, q_ap, accept=ok)
+    if q_pre is None:
+        return "pre-grasp: no IK solution"
+    q_grasp = arm.solve_ik(tool_grasp, q_pre, accept=ok)
+    if q_grasp is None:
+        return "grasp: no IK solution"
+    q_aplace = arm.solve_ik(tool_above_place, q_ap, accept=ok)
+    if q_aplace is None:
+        return "above the place: no IK solution"
+    q_rel = arm.solve_ik(tool_release, q_aplace, accept=ok)
+    if q_rel is None:
+        return "release: no IK solution"
+    for a, b, what in (
+        (q_ap, q_pre, "pre-grasp"),
+        (q_pre, q_grasp, "grasp"),
+        (q_aplace, q_rel, "release"),
+    ):
+        if float(np.max(np.abs(a - b))) > 1.2:
+            return f"{what}: IK branch change on a short straight line"
+    m = margins if margins is not None else Margins()
+    oid = leg.object_id
+    held = Held(leg.shape, np.linalg.inv(T_ot))
+    scene.move_object(oid, leg.pick_pose)
+    checks = (
+        ("above the pick", q_ap, {}),
+        ("pre-grasp", q_pre, {}),
+        ("grasp", q_grasp, {"tool_ignore_objects": (oid,)}),
+    )
+    for name, q, extra in checks:
+        reason = scene.check(arm_index, q, margins=m, **extra)
+        if reason is not None:
+            return f"{name}: {reason}"
+    scene.move_object(oid, None)
+    try:
+        reason = scene.check(arm_index, q_aplace, held=held, margins=m)
+        if reason is not None:
+            return f"above the place: {reason}"
+        release_margins = Margins(
+            arm_object=m.arm_object,
+            tool_table=m.tool_table,
+            arm_table=m.arm_table,
+            held_object=min(m.held_object, 0.5 * cfg.release_height_m),
+            held_table=min(m.held_table, 0.5 * cfg.release_height_m),
+            arm_arm=m.arm_arm,
+        )
+        reason = scene.check(
+            arm_index,
+            q_rel,
+            held=held,
+            margins=release_margins,
+            held_ignore_objects=leg.supports,
+        )
+        if reason is not None:
+            return f"release: {reason}"
+        scene.move_object(oid, leg.place_pose)
+        q_back = arm.solve_ik(retreat_pose(tool_release, cfg.retreat_m), q_rel, accept=ok)
+        if q_back is None:
+            return "retreat: no IK solution"
+        reason = scene.check(arm_index, q_back, margins=m, tool_ignore_objects=(oid,))
+        if reason is not None:
+            return f"retreat: {reason}"
+    finally:
+        scene.move_object(oid, leg.pick_pose)
+    tilt = math.acos(float(np.clip(normal_pick[2], -1, 1))) + math.acos(
+        float(np.clip(normal_place[2], -1, 1))
+    )
+    motion = float(np.sum(np.abs(q_ap - q_start_rad)) + np.sum(np.abs(q_aplace - q_ap)))
+    return LegPlan(
+        leg,
+        hover_z,
+        tool_above_pick,
+        tool_pre,
+        tool_grasp,
+        tool_above_place,
+        tool_release,
+        q_ap,
+        q_pre,
+        q_grasp,
+        q_aplace,
+        q_rel,
+        cost=motion + 2.0 * tilt,
+    )
+
+
+def _check_samples(
+    scene: PlanningScene,
+    arm_index: int,
+    trajectory: Trajectory,
+    every: int,
+    skip_below_z_m: float | None = None,
+    **kwargs,
+) -> str | None:
+    """Check every ``every``-th configuration (and the last); with ``skip_below_z_m``, those
+    whose tool tip is lower than that are skipped (the start of a lift, the end of a descent:
+    the held object is in contact there on purpose)."""
+    q = trajectory.q_rad
+    idx = list(range(0, len(q), max(1, every)))
+    if idx[-1] != len(q) - 1:
+        idx.append(len(q) - 1)
+    for k in idx:
+        if skip_below_z_m is not None and scene.tool_matrix(arm_index, q[k])[2, 3] < skip_below_z_m:
+            continue
+        reason = scene.check(arm_index, q[k], **kwargs)
+        if reason is not None:
+            return reason
+    return None
+
+
+def check_leg_paths(
+    arm: UR5eArm,
+    arm_index: int,
+    scene: PlanningScene,
+    q_start_rad: FloatArray,
+    plan: LegPlan,
+    cfg: LegConfig,
+    margins: Margins | None = None,
+) -> str | None:
+    """Check the motions between the key configurations of ``plan`` (``None``: all clear).
+
+    Also verifies that every straight line is feasible (IK along the whole line, no branch
+    switch)."""
+    m = margins if margins is not None else Margins()
+    leg = plan.leg
+    oid = leg.object_id
+    held = Held(leg.shape, np.linalg.inv(leg.T_object_tool))
+    every = cfg.check_every_steps
+    lower_margins = replace(m, held_object=min(m.held_object, 0.001))
+    scene.move_object(oid, leg.pick_pose)
+    try:
+        to_pick = joint_trajectory(arm, q_start_rad, plan.q_above_pick, cfg.joint_speed_rad_s)
+        reason = _check_samples(scene, arm_index, to_pick, every, margins=m)
+        if reason is not None:
+            return f"to the pick: {reason}"
+        down = linear_trajectory(arm, plan.q_above_pick, plan.tool_pre, cfg.descend_speed_m_s)
+        if isinstance(down, str):
+            return f"down to the pre-grasp: {down}"
+        reason = _check_samples(scene, arm_index, down, every, margins=m)
+        if reason is not None:
+            return f"down to the pre-grasp: {reason}"
+        approach = linear_trajectory(arm, down.final_q_rad, plan.tool_grasp, cfg.contact_speed_m_s)
+        if isinstance(approach, str):
+            return f"approach: {approach}"
+        reason = _check_samples(
+            scene, arm_index, approach, every * 4, margins=m, tool_ignore_objects=(oid,)
+        )
+        if reason is not None:
+            return f"approach: {reason}"
+        scene.move_object(oid, None)
+        lift = linear_trajectory(
+            arm, plan.q_grasp, _at_height(plan.tool_grasp, plan.hover_z_m), cfg.lift_speed_m_s
+        )
+        if isinstance(lift, str):
+            return f"lift: {lift}"
+        reason = _check_samples(
+            scene,
+            arm_index,
+            lift,
+            every,
+            skip_below_z_m=plan.tool_grasp.position[2] + 0.012,
+            held=held,
+            margins=m,
+        )
+        if reason is not None:
+            return f"lift: {reason}"
+        transport = joint_trajectory(
+            arm, lift.final_q_rad, plan.q_above_place, cfg.joint_speed_rad_s
+        )
+        reason = _check_samples(scene, arm_index, transport, every, held=held, margins=m)
+        if reason is not None:
+            return f"transport: {reason}"
+        lower = linear_trajectory(arm, plan.q_above_place, plan.tool_release, cfg.descend_speed_m_s)
+        if isinstance(lower, str):
+            return f"lower: {lower}"
+        reason = _check_samples(
+            scene,
+            arm_index,
+            lower,
+            every,
+            skip_below_z_m=plan.tool_release.position[2] + 0.012,
+            held=held,
+            margins=lower_margins,
+            held_ignore_objects=leg.supports,
+        )
+        if reason is not None:
+            return f"lower: {reason}"
+        scene.move_object(oid, leg.place_pose)
+        back = retreat_pose(plan.tool_release, cfg.retreat_m)
+        retreat = linear_trajectory(arm, plan.q_release, back, cfg.lift_speed_m_s)
+        if isinstance(retreat, str):
+            return f"retreat: {retreat}"
+        reason = _check_samples(
+            scene, arm_index, retreat, every, margins=m, tool_ignore_objects=(oid,)
+        )
+        if reason is not None:
+            return f"retreat: {reason}"
+        rise = linear_trajectory(arm, retreat.final_q_rad, _at_height(back, plan.hover_z_m), 0.3)
+        if isinstance(rise, str):
+            return f"rise: {rise}"
+        reason = _check_samples(scene, arm_index, rise, every, margins=m)
+        if reason is not None:
+            return f"rise: {reason}"
+    finally:
+        scene.move_object(oid, leg.pick_pose)
+    plan.fully_checked = True
+    return None

@@ -1,0 +1,260 @@
+"""Collision checks for planned arm configurations, in a private PyBullet client.
+
+The planning scene mirrors what the executor *believes* (object poses from the plan or from the
+last observation, the arms' base poses): static copies of the objects, the table plane, one
+shadow copy of every arm, and one shadow copy per arm of the object it holds. Checking a
+configuration resets the shadow joints (never the simulated arm) and asks PyBullet for closest
+points within a margin. Nothing here steps a simulation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+from numpy.typing import ArrayLike, NDArray
+
+from scl.core.geometry import Pose
+from scl.objects.assets import urdf_path
+from scl.sim.robot.ur5e_model import (
+    ARM_JOINT_NAMES,
+    SUCTION_BODY_LINK,
+    SUCTION_CUP_LINK,
+    UR5eSpec,
+    forward_kinematics_tool,
+    write_urdf,
+)
+
+FloatArray = NDArray[np.float64]
+
+_HIDDEN = (50.0, 50.0, -20.0)
+
+
+@dataclass(frozen=True)
+class Margins:
+    """Clearances (m) a configuration must keep.
+
+    ``arm_object``: arm links (tool included) to objects; ``tool_table``: the cup and tube to the
+    table; ``arm_table``: the other links to the table; ``held_object``: the held object to other
+    objects; ``held_table``: the held object to the table; ``arm_arm``: between two arms (and
+    what they hold).
+    """
+
+    arm_object: float = 0.004
+    tool_table: float = 0.002
+    arm_table: float = 0.01
+    held_object: float = 0.004
+    held_table: float = 0.002
+    arm_arm: float = 0.04
+
+
+@dataclass(frozen=True)
+class Held:
+    """An object attached to an arm's tool: its class and ``T_tool_object`` (object frame)."""
+
+    shape: str
+    T_tool_object: FloatArray
+
+
+class PlanningScene:
+    """Shadow world for collision checks (see the module docstring)."""
+
+    def __init__(self, spec: UR5eSpec, base_poses: Sequence[Pose]) -> None:
+        self.spec = spec
+        self.client_id = p.connect(p.DIRECT)
+        cid = self.client_id
+        plane = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid)
+        self.table_id = p.createMultiBody(0, plane, physicsClientId=cid)
+        urdf = str(write_urdf(spec))
+        self.base_poses = tuple(base_poses)
+        self.T_world_base = [b.as_matrix() for b in self.base_poses]
+        self.arm_ids: list[int] = []
+        self.joint_indices: tuple[int, ...] = ()
+        self.tool_links: set[int] = set()
+        for base in self.base_poses:
+            body = p.loadURDF(
+                urdf,
+                basePosition=base.position,
+                baseOrientation=base.orientation,
+                useFixedBase=True,
+                flags=p.URDF_USE_IMPLICIT_CYLINDER,
+                physicsClientId=cid,
+            )
+            self.arm_ids.append(body)
+            names = {}
+            for j in range(p.getNumJoints(body, physicsClientId=cid)):
+                info = p.getJointInfo(body, j, physicsClientId=cid)
+                names[info[1].decode()] = j
+                if info[12].decode() in (SUCTION_BODY_LINK, SUCTION_CUP_LINK):
+                    self.tool_links.add(j)
+            self.joint_indices = tuple(names[n] for n in ARM_JOINT_NAMES)
+        self.object_bodies: dict[int, int] = {}
+        self.object_shapes: dict[int, str] = {}
+        self._T_object_com: dict[int, FloatArray] = {}
+        self._held_bodies: dict[tuple[int, str], int] = {}
+        self._held_com: dict[str, FloatArray] = {}
+        self.arm_q: list[FloatArray] = [np.zeros(6) for _ in self.arm_ids]
+        self.held: list[Held | None] = [None for _ in self.arm_ids]
+
+    def close(self) -> None:
+        if self.client_id >= 0:
+            p.disconnect(physicsClientId=self.client_id)
+            self.client_id = -1
+
+    # ---------------------------------------------------------------- objects
+
+    def _load(self, shape: str) -> tuple[int, FloatArray]:
+        cid = self.client_id
+        body = p.loadURDF(
+            str(urdf_path(shape)), basePosition=_HIDDEN, useFixedBase=True, physicsClientId=cid
+        )
+        info = p.getDynamicsInfo(body, -1, physicsClientId=cid)
+        return body, Pose.from_arrays(info[3], info[4]).as_matrix()
+
+    def _put(self, body: int, T_object_com: FloatArray, T_world_object: FloatArray) -> None:
+        com = Pose.from_matrix(T_world_object @ T_object_com)
+        p.resetBasePositionAndOrientation(
+            body, com.position, com.orientation, physicsClientId=self.client_id
+        )
+
+    def sync_objects(self, shapes: Mapping[int, str], poses: Mapping[int, Pose]) -> None:
+        """Make the scene's objects those of ``poses`` (object-frame poses, world)."""
+        for oid, pose in poses.items():
+            if oid not in self.object_bodies:
+                body, T_oc = self._load(shapes[oid])
+                self.object_bodies[oid] = body
+                self.object_shapes[oid] = shapes[oid]
+                self._T_object_com[oid] = T_oc
+            self._put(self.object_bodies[oid], self._T_object_com[oid], pose.as_matrix())
+        for oid, body in self.object_bodies.items():
+            if oid not in poses:
+                p.resetBasePositionAndOrientation(
+                    body, _HIDDEN, (0, 0, 0, 1), physicsClientId=self.client_id
+                )
+
+    def move_object(self, oid: int, pose: Pose | None) -> None:
+        """Move one object (``None``: take it out of the scene, e.g. while it is held)."""
+        body = self.object_bodies[oid]
+        if pose is None:
+            p.resetBasePositionAndOrientation(
+                body, _HIDDEN, (0, 0, 0, 1), physicsClientId=self.client_id
+            )
+        else:
+            self._put(body, self._T_object_com[oid], pose.as_matrix())
+
+    # ---------------------------------------------------------------- arms
+
+    def set_arm(self, arm: int, q_rad: ArrayLike, held: Held | None = None) -> None:
+        """Where arm ``arm`` is (and what it holds) for checks of the *other* arm."""
+        self.arm_q[arm] = np.asarray(q_rad, dtype=np.float64).copy()
+        self.held[arm] = held
+        self._pose_arm(arm, self.arm_q[arm], held)
+
+    def _pose_arm(self, arm: int, q: FloatArray, held: Held | None) -> int | None:
+        cid = self.client_id
+        for joint, angle in zip(self.joint_indices, q, strict=True):
+            p.resetJointState(self.arm_ids[arm], joint, float(angle), physicsClientId=cid)
+        for (owner, _), body in self._held_bodies.items():
+            if owner == arm:
+                p.resetBasePositionAndOrientation(body, _HIDDEN, (0, 0, 0, 1), physicsClientId=cid)
+        if held is None:
+            return None
+        key = (arm, held.shape)
+        if key not in self._held_bodies:
+            body, T_oc = self._load(held.shape)
+            self._held_bodies[key] = body
+            self._held_com[held.shape] = T_oc
+        body = self._held_bodies[key]
+        T_world_tool = self.T_world_base[arm] @ forward_kinematics_tool(q, self.spec)
+        self._put(body, self._held_com[held.shape], T_world_tool @ held.T_tool_object)
+        return body
+
+    def tool_matrix(self, arm: int, q_rad: ArrayLike) -> FloatArray:
+        return self.T_world_base[arm] @ forward_kinematics_tool(q_rad, self.spec)
+
+    # ---------------------------------------------------------------- checks
+
+    def _near(self, a: int, b: int, distance: float) -> list:
+        return p.getClosestPoints(a, b, distance, physicsClientId=self.client_id)
+
+    def check(
+        self,
+        arm: int,
+        q_rad: ArrayLike,
+        *,
+        held: Held | None = None,
+        ignore_objects: Iterable[int] = (),
+        tool_ignore_objects: Iterable[int] = (),
+        held_ignore_objects: Iterable[int] = (),
+        margins: Margins | None = None,
+        check_other_arms: bool = True,
+    ) -> str | None:
+        """``None`` when arm ``arm`` at ``q_rad`` (holding ``held``) keeps every margin, else
+        a short reason. ``tool_ignore_objects``: objects the cup may touch (the one being
+        gripped); ``held_ignore_objects``: objects the held one may touch (its supports, at a
+        release pose)."""
+        m = margins if margins is not None else Margins()
+        q = np.asarray(q_rad, dtype=np.float64)
+        body = self.arm_ids[arm]
+        held_body = self._pose_arm(arm, q, held)
+        ignore = set(ignore_objects)
+        tool_ignore = set(tool_ignore_objects)
+        held_ignore = set(held_ignore_objects)
+        for pt in self._near(body, self.table_id, max(m.arm_table, m.tool_table)):
+            link = pt[3]
+            if link < 1:  # base and shoulder stand on the table
+                continue
+            limit = m.tool_table if link in self.tool_links else m.arm_table
+            if pt[8] < limit:
+                return f"arm link {link} near the table ({1000 * pt[8]:.1f} mm)"
+        for oid, obj in self.object_bodies.items():
+            if oid in ignore:
+                continue
+            for pt in self._near(body, obj, m.arm_object):
+                if oid in tool_ignore and pt[3] in self.tool_links:
+                    continue
+                return f"arm link {pt[3]} hits object {oid} ({1000 * pt[8]:.1f} mm)"
+            if (
+                held_body is not None
+                and oid not in held_ignore
+                and self._near(held_body, obj, m.held_object)
+            ):
+                return f"held object hits object {oid}"
+        if held_body is not None and self._near(held_body, self.table_id, m.held_table):
+            return "held object hits the table"
+        if check_other_arms:
+            for other, other_body in enumerate(self.arm_ids):
+                if other == arm:
+                    continue
+                self._pose_arm(other, self.arm_q[other], self.held[other])
+                mine = [body] + ([held_body] if held_body is not None else [])
+                theirs = [other_body] + [
+                    b for (owner, _), b in self._held_bodies.items() if owner == other
+                ]
+                for a in mine:
+                    for b in theirs:
+                        if self._near(a, b, m.arm_arm):
+                            return f"too close to arm {other}"
+        return None
+
+    def arms_clear(
+        self,
+        q_by_arm: Mapping[int, ArrayLike],
+        held_by_arm: Mapping[int, Held | None],
+        margin_m: float,
+    ) -> bool:
+        """Whether the given arm configurations (and held objects) keep ``margin_m`` apart."""
+        bodies: dict[int, list[int]] = {}
+        for arm, q in q_by_arm.items():
+            held_body = self._pose_arm(arm, np.asarray(q, dtype=np.float64), held_by_arm.get(arm))
+            bodies[arm] = [self.arm_ids[arm]] + ([held_body] if held_body is not None else [])
+        arms = sorted(bodies)
+        for i, a in enumerate(arms):
+            for b in arms[i + 1 :]:
+                for x in bodies[a]:
+                    for y in bodies[b]:
+                        if self._near(x, y, margin_m):
+                            return False
+        return True
