@@ -72,6 +72,8 @@ from scl.execution.result import (
 )
 from scl.objects.catalog import get_class
 from scl.planning.plan import Plan
+from scl.scenes.initial import table_orientations
+from scl.scenes.placement import rested_pose
 from scl.sim.robot.arm import HOME_Q_RAD, UR5eArm
 from scl.sim.robot.suction import SuctionConfig, SuctionGripper
 from scl.sim.robot.ur5e_model import ANGLED_SUCTION_TOOL, SuctionToolSpec, UR5eSpec
@@ -84,6 +86,22 @@ TWO_ARM_BASES = (
     Pose((0.5, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)),
 )
 """Two arms facing each other across the build area."""
+
+
+def ready_q(base: Pose, spec: UR5eSpec) -> np.ndarray:
+    """Start configuration: the cup straight down 0.2 m in front of the base (towards the build
+    area), 0.4 m high, elbow up; two facing arms start well apart."""
+    client = p.connect(p.DIRECT)
+    try:
+        arm = UR5eArm(client, base, spec=spec)
+        forward = base.rotation_matrix @ np.array([-1.0, 0.0, 0.0])  # DH chain points along −x
+        position = base.position_array + 0.2 * forward + np.array([0.0, 0.0, 0.4])
+        yaw = math.atan2(forward[1], forward[0])
+        tool = Pose.from_arrays(position, quat_multiply(yaw_quat(yaw), [1.0, 0.0, 0.0, 0.0]))
+        q = arm.solve_ik(tool, HOME_Q_RAD, accept=upright(arm))
+        return np.asarray(HOME_Q_RAD) if q is None else q
+    finally:
+        p.disconnect(physicsClientId=client)
 
 
 class ExecutionError(SclError):
@@ -132,11 +150,13 @@ class ExecutorConfig:
     max_corrections_per_object: int = 3
     max_actions_per_object: float = 6.0
     sim_time_per_object_s: float = 60.0
+    sim_time_base_s: float = 30.0
+    """Simulated-time budget of an episode: ``base + per_object × N`` seconds."""
     wall_budget_s: float = 1800.0
     observe_regrasp: bool = True
     rest_timeout_s: float = 1.5
     rest_speed_m_s: float = 2e-3
-    arm_clearance_m: float = 0.05
+    arm_clearance_m: float = 0.03
     reservation_every_steps: int = 6
     max_wait_s: float = 40.0
     regrasp_area_xy: tuple[tuple[float, float], tuple[float, float]] = (
@@ -306,7 +326,7 @@ class Episode:
         self.arms: list[UR5eArm] = []
         self.grippers: list[SuctionGripper] = []
         for base in cfg.bases():
-            arm = UR5eArm(self.world.client_id, base, spec=spec)
+            arm = UR5eArm(self.world.client_id, base, spec=spec, initial_q_rad=ready_q(base, spec))
             self.arms.append(arm)
             self.grippers.append(
                 SuctionGripper(
@@ -342,6 +362,7 @@ class Episode:
         self.retries: dict[int, int] = {oid: 0 for oid in self.goal}
         self.active: dict[int, int | None] = {i: None for i in range(len(self.arms))}
         self.active_goals: dict[int, list[Pose]] = {i: [] for i in range(len(self.arms))}
+        self.wait_s = {i: 0.0 for i in range(len(self.arms))}
         self.holding: dict[int, tuple[int, np.ndarray] | None] = {
             i: None for i in range(len(self.arms))
         }
@@ -351,7 +372,7 @@ class Episode:
         self.fault_counts = {"grip_losses": 0, "nudges": 0, "noisy_placements": 0}
         self.tick = 0
         n = len(self.goal)
-        self.sim_budget_ticks = int((cfg.sim_time_per_object_s * n + 30.0) * 240)
+        self.sim_budget_ticks = int((cfg.sim_time_per_object_s * n + cfg.sim_time_base_s) * 240)
         self.max_actions = math.ceil(cfg.max_actions_per_object * n) + 4
         self.wall_start = time.perf_counter()
         self.commits = {
@@ -520,6 +541,22 @@ class Episode:
                 out.append(other)
         return out
 
+    def _aabb(self, oid: int, pose: Pose) -> tuple[np.ndarray, np.ndarray]:
+        v = pose.transform_points(get_class(self.shapes[oid]).mesh.vertices)
+        return v.min(axis=0), v.max(axis=0)
+
+    def _intruders(self, oid: int, goal: Pose) -> list[int]:
+        """Other objects believed to occupy (part of) ``oid``'s goal volume."""
+        lo, hi = self._aabb(oid, goal)
+        out = []
+        for other, pose in self.belief.items():
+            if other == oid or self._held_by_any(other):
+                continue
+            olo, ohi = self._aabb(other, pose)
+            if np.all(olo < hi - 0.002) and np.all(ohi > lo + 0.002):
+                out.append(other)
+        return out
+
     def _held_by_any(self, oid: int) -> bool:
         return any(h is not None and h[0] == oid for h in self.holding.values())
 
@@ -541,10 +578,15 @@ class Episode:
             # Supports still being worked on by the other arm keep this one waiting.
             if any(s in busy for s in self.supports.get(oid, ())):
                 continue
-            blockers = [b for b in self._sitting_on(oid) if b not in busy]
-            if self.cfg.closed_loop and blockers:
-                self.pending_clear.extend(b for b in blockers if b not in self.pending_clear)
-                return self._clear_task(self.pending_clear.pop(0))
+            if self.cfg.closed_loop:
+                blockers = [
+                    b
+                    for b in self._sitting_on(oid) + self._intruders(oid, step.place_pose)
+                    if b not in busy
+                ]
+                if blockers:
+                    self.pending_clear.extend(b for b in blockers if b not in self.pending_clear)
+                    return self._clear_task(self.pending_clear.pop(0))
             ready.append(step)
         if not ready:
             return None
@@ -560,14 +602,27 @@ class Episode:
         pose = self.belief[oid]
         spots = self.finders[0].free_spots(self.belief, oid, pose.position_array[:2])
         xy = spots[0] if spots else np.array([0.0, -0.3])
-        low = _lowest_z(self.shapes[oid], pose)
-        goal = Pose.from_arrays(
-            [xy[0], xy[1], pose.position[2] - low + 0.0005], pose.orientation_array
-        )
+        goal = self._table_pose_like(oid, pose, xy)
         if self.status.get(oid) == "placed":
             self.status[oid] = "todo"
             self.kind[oid] = "correction"
         return _Task(oid, "clear", goal, True, ())
+
+    def _table_pose_like(self, oid: int, pose: Pose, xy) -> Pose:
+        """A stable table pose at ``xy`` in the resting orientation nearest to ``pose``'s (same
+        face down, same heading)."""
+        cls = get_class(self.shapes[oid])
+        down = pose.rotation_matrix.T @ np.array([0.0, 0.0, -1.0])
+        rest = max(
+            table_orientations(cls.name),
+            key=lambda r: float(down @ np.asarray(r.down_normal) / np.linalg.norm(r.down_normal)),
+        )
+        # Heading: the object's x axis after resting it, projected on the table.
+        R_rest = rest.R_rest
+        x_now = pose.rotation_matrix[:, 0]
+        x_rest = R_rest[:, 0]
+        yaw = math.atan2(x_now[1], x_now[0]) - math.atan2(x_rest[1], x_rest[0])
+        return rested_pose(cls, rest, yaw, np.array([xy[0], xy[1], 0.0005]))
 
     def _work_left(self) -> bool:
         if self.pending_clear:
@@ -852,6 +907,11 @@ class Episode:
             if waited > self.cfg.max_wait_s:
                 return MotionOutcome(False, "waited too long for the other arm", 0)
             # The world may have changed while waiting: re-plan straight from where we are.
+        if waited > 0:
+            self.wait_s[i] += waited
+            self.events.append(
+                f"t={self._now_s():.2f}s arm {i} waited {waited:.2f} s for the other arm"
+            )
         out = yield from follow(arm, traj, stop=stop)
         self._hold_commit(i)
         return out

@@ -189,12 +189,14 @@ class PlanningScene:
         tool_ignore_objects: Iterable[int] = (),
         held_ignore_objects: Iterable[int] = (),
         margins: Margins | None = None,
-        check_other_arms: bool = True,
+        check_other_arms: bool = False,
     ) -> str | None:
         """``None`` when arm ``arm`` at ``q_rad`` (holding ``held``) keeps every margin, else
         a short reason. ``tool_ignore_objects``: objects the cup may touch (the one being
         gripped); ``held_ignore_objects``: objects the held one may touch (its supports, at a
-        release pose)."""
+        release pose). Other arms are only checked with ``check_other_arms`` (at their
+        :meth:`set_arm` configuration); moving arms are kept apart by the executor's
+        time-indexed reservations instead."""
         m = margins if margins is not None else Margins()
         q = np.asarray(q_rad, dtype=np.float64)
         body = self.arm_ids[arm]

@@ -211,7 +211,11 @@ class SuctionGripper:
         cos_limit = float(np.cos(cfg.seal_max_normal_angle_rad))
         for k in range(cfg.seal_rays):
             angle = 2.0 * np.pi * k / cfg.seal_rays
-            point = tool.position_array + radius * (np.cos(angle) * x_axis + np.sin(angle) * y_axis)
+            point = (
+                tool.position_array
+                + radius * (np.cos(angle) * x_axis + np.sin(angle) * y_axis)
+                + 3e-4 * axis
+            )
             found = p.getClosestPoints(
                 bodyA=body_id,
                 bodyB=-1,
@@ -223,7 +227,10 @@ class SuctionGripper:
             if not found:
                 return False, f"lip point {k} is off the face (leak)"
             best = min(found, key=lambda c: c[8])
-            if float(np.asarray(best[7]) @ axis) < cos_limit:
+            # On or in the body (the cup pressed in): the lip is on it. Further out, the
+            # surface it faces must be square to the cup axis. (On the seam between two convex
+            # pieces of a compound body the closest feature is a piece's side, hence the band.)
+            if best[8] > 5e-4 and float(np.asarray(best[7]) @ axis) < cos_limit:
                 return False, f"lip point {k} on a surface tilted from the cup axis"
         return True, "sealed"
 

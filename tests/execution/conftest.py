@@ -1,0 +1,60 @@
+"""Tiny hand-made scene pairs for the executor tests (targets at the origin, staging on +y)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from scl.core.geometry import Pose, quat_from_axis_angle, quat_multiply, yaw_quat
+from scl.core.scene import ObjectSpec, SceneSpec
+
+LYING_X = tuple(float(v) for v in quat_from_axis_angle([0.0, 1.0, 0.0], math.pi / 2))
+"""A cuboid lying on its side (its long z axis along world x)."""
+
+
+def obj(oid: int, shape: str, xyz, quat=(0.0, 0.0, 0.0, 1.0)) -> ObjectSpec:
+    return ObjectSpec(oid, shape, Pose.from_arrays(xyz, quat))
+
+
+def pair(targets: list[ObjectSpec], initials: list[ObjectSpec], deps=(), target_ids=None):
+    """(target, initial) with ``meta.target_ids`` (initial k ↔ target ``target_ids[k]``)."""
+    ids = target_ids if target_ids is not None else [o.id for o in targets]
+    target = SceneSpec(tuple(targets), tuple(deps))
+    initial = SceneSpec(tuple(initials), (), {"target_ids": list(ids)})
+    return target, initial
+
+
+@pytest.fixture
+def stack_pair():
+    """Two cubes: one on the table, one on top of it (yawed), from the staging area."""
+    return pair(
+        [
+            obj(0, "cube", (0.0, 0.0, 0.015), tuple(yaw_quat(0.3))),
+            obj(1, "cube", (0.0, 0.0, 0.045), tuple(yaw_quat(0.9))),
+        ],
+        [
+            obj(0, "cube", (-0.05, 0.32, 0.015)),
+            obj(1, "cube", (0.05, 0.34, 0.015), tuple(yaw_quat(-1.0))),
+        ],
+        deps=[(1, 0)],
+    )
+
+
+@pytest.fixture
+def flip_pair():
+    """A cuboid lying in the staging area that must stand upright at the origin."""
+    lying = tuple(quat_multiply(yaw_quat(0.4), LYING_X))
+    return pair(
+        [obj(0, "cuboid", (0.0, 0.0, 0.03), tuple(yaw_quat(0.2)))],
+        [obj(0, "cuboid", (0.0, 0.33, 0.015), lying)],
+    )
+
+
+@pytest.fixture
+def two_towers_pair():
+    """Two independent cubes, one on each side of the build area."""
+    return pair(
+        [obj(0, "cube", (-0.08, 0.0, 0.015)), obj(1, "cube", (0.08, 0.0, 0.015))],
+        [obj(0, "cube", (-0.08, 0.33, 0.015)), obj(1, "cube", (0.08, 0.33, 0.015))],
+    )

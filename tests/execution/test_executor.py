@@ -1,0 +1,139 @@
+"""The executor on tiny scenes: real pick-and-place, re-grasp, closed loop, faults, bad input."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import pytest
+
+from scl.core.geometry import Pose
+from scl.execution.executor import (
+    ExecutionError,
+    ExecutorConfig,
+    FaultConfig,
+    execute_plan,
+    ideal_two_arm_ratio,
+)
+from scl.execution.gt_plan import ground_truth_plan
+from scl.execution.result import write_result
+
+
+def test_open_loop_builds_a_two_level_stack(stack_pair, tmp_path) -> None:
+    target, initial = stack_pair
+    plan = ground_truth_plan(target, initial)
+    result = execute_plan(plan, initial, target)
+    assert result.failure is None, result.events
+    assert result.success and result.completion == 1.0
+    assert result.steps_per_object == 1.0
+    for o in result.objects:
+        assert o.position_error < 0.003 and o.orientation_error_sym < 0.01
+    assert 5.0 < result.sim_time_s < 40.0
+    assert result.wall_time_s > 0
+    doc = json.loads(write_result(result, plan, tmp_path / "result.json").read_text())
+    for key in (
+        "format",
+        "planner",
+        "success",
+        "completion",
+        "steps_per_object",
+        "objects",
+        "plan",
+        "timing_s",
+    ):
+        assert key in doc
+    assert doc["format"] == "scl.result/1" and doc["timing_s"]["execution"] > 0
+    assert {
+        "achieved_pose",
+        "position_error",
+        "orientation_error",
+        "orientation_error_sym",
+        "in_place",
+    } <= set(doc["objects"][0])
+
+
+def test_quarter_turn_flip_is_executed(flip_pair) -> None:
+    """Lying → upright needs the cup to turn a face from up to sideways (a tilted grasp or a
+    re-grasp via the table); the cuboid ends upright at its goal."""
+    target, initial = flip_pair
+    result = execute_plan(ground_truth_plan(target, initial), initial, target)
+    assert result.success, (result.events, result.actions)
+    assert result.objects[0].orientation_error_sym < 0.01
+
+
+def test_closed_loop_corrects_noisy_placements(stack_pair) -> None:
+    target, initial = stack_pair
+    faults = FaultConfig(placement_noise_position_m=0.006, seed=3)
+    open_loop = execute_plan(ground_truth_plan(target, initial), initial, target, faults=faults)
+    closed = execute_plan(
+        ground_truth_plan(target, initial),
+        initial,
+        target,
+        ExecutorConfig(closed_loop=True),
+        faults=faults,
+    )
+    assert not open_loop.success  # 6 mm noise puts at least one cube out of place
+    assert closed.success, closed.events
+    assert closed.count("correction") >= 1
+    assert closed.steps_per_object > 1.0
+
+
+def test_closed_loop_recovers_from_a_lost_grip(stack_pair) -> None:
+    target, initial = stack_pair
+    faults = FaultConfig(grip_loss_probability=0.6, seed=1)
+    result = execute_plan(
+        ground_truth_plan(target, initial),
+        initial,
+        target,
+        ExecutorConfig(closed_loop=True, max_corrections_per_object=6),
+        faults=faults,
+    )
+    assert result.faults["grip_losses"] >= 1
+    assert result.success, result.events
+    assert any(not a.success for a in result.actions)
+
+
+def test_two_arms_work_at_the_same_time(two_towers_pair) -> None:
+    target, initial = two_towers_pair
+    plan = ground_truth_plan(target, initial)
+    one = execute_plan(plan, initial, target)
+    two = execute_plan(plan, initial, target, ExecutorConfig(arms=2))
+    assert one.success and two.success, two.events
+    assert {a.arm for a in two.actions} == {0, 1}
+    a, b = sorted(two.actions, key=lambda x: x.start_s)
+    assert b.start_s < a.end_s  # overlapping in time
+    assert two.sim_time_s < 0.8 * one.sim_time_s
+    assert ideal_two_arm_ratio([s.level for s in plan.steps]) == 0.5
+
+
+def test_budget_ends_an_episode_without_hanging(stack_pair) -> None:
+    target, initial = stack_pair
+    result = execute_plan(
+        ground_truth_plan(target, initial),
+        initial,
+        target,
+        ExecutorConfig(sim_time_per_object_s=2.0, sim_time_base_s=0.0),
+    )
+    assert not result.success
+    assert result.failure is not None and "budget" in result.failure
+
+
+def test_bad_plans_are_rejected_before_motion(stack_pair) -> None:
+    target, initial = stack_pair
+    plan = ground_truth_plan(target, initial)
+    first = plan.steps[0]
+    unknown = replace(plan, steps=(replace(first, initial_object=42), *plan.steps[1:]))
+    with pytest.raises(ExecutionError, match="not in the initial scene"):
+        execute_plan(unknown, initial, target)
+    below = Pose.from_arrays([0.0, 0.0, -0.01], first.place_pose.orientation)
+    under = replace(plan, steps=(replace(first, place_pose=below), *plan.steps[1:]))
+    with pytest.raises(ExecutionError, match="under the table"):
+        execute_plan(under, initial, target)
+    far = Pose.from_arrays([1.4, 0.0, 0.015], first.place_pose.orientation)
+    unreachable = replace(plan, steps=(replace(first, place_pose=far), *plan.steps[1:]))
+    with pytest.raises(ExecutionError, match="out of reach"):
+        execute_plan(unreachable, initial, target)
+    swapped = tuple(replace(s, step=k, level=0) for k, s in enumerate(reversed(plan.steps)))
+    out_of_order = replace(plan, steps=swapped, dependencies=())
+    with pytest.raises(ExecutionError, match="dependency order"):
+        execute_plan(out_of_order, initial, target)
