@@ -24,7 +24,8 @@ import torch
 
 from scl.core.geometry import Pose
 from scl.models.dependency import DependencyModel
-from scl.models.io import load_metadata, load_model
+from scl.models.io import config_from_dict, load_metadata, load_model
+from scl.models.posenc import PositionalEncoder, PositionalEncoderConfig
 from scl.planning.graph import DependencyGraph, build_dependency_graph
 from scl.planning.plan import Plan, PlanFormatError, PlanStep
 
@@ -104,11 +105,20 @@ class DependencyPredictor:
         model: The network (evaluation mode).
         threshold: :math:`t^*` chosen on validation data.
         metadata: The model sidecar (config, metrics, training provenance).
+        encoder: Positional encoder of the centroids (as in training).
     """
 
     model: DependencyModel
     threshold: float = 0.5
     metadata: Mapping[str, Any] | None = None
+    encoder: PositionalEncoder | None = None
+
+    def node_features(self, centroids: np.ndarray, embeddings: np.ndarray) -> torch.Tensor:
+        """``(N, 511)`` input features ``[b(centroid) || embedding]`` of one scene."""
+        enc = self.encoder or PositionalEncoder()
+        c = torch.as_tensor(np.asarray(centroids, dtype=np.float64).reshape(-1, 3))
+        e = torch.as_tensor(np.asarray(embeddings, dtype=np.float32).reshape(c.shape[0], -1))
+        return torch.cat([enc(c).float(), e], dim=1)
 
     @staticmethod
     def load(path: str | Path, device: str = "cpu") -> DependencyPredictor:
@@ -117,8 +127,10 @@ class DependencyPredictor:
         if not isinstance(model, DependencyModel):
             raise PlanFormatError(f"{path}: not a dependency model")
         meta = load_metadata(path)
-        threshold = float(meta.get("extra", {}).get("threshold", 0.5))
-        return DependencyPredictor(model, threshold, meta)
+        extra = meta.get("extra", {})
+        threshold = float(extra.get("threshold", 0.5))
+        enc_cfg = config_from_dict(PositionalEncoderConfig, extra.get("positional_encoder", {}))
+        return DependencyPredictor(model, threshold, meta, PositionalEncoder(enc_cfg))
 
     @torch.no_grad()
     def probabilities(self, x: np.ndarray | torch.Tensor) -> np.ndarray:

@@ -39,7 +39,7 @@ from torch.nn import functional
 
 from scl.models.dependency import DependencyModel, DependencyModelConfig
 from scl.models.io import config_from_dict, config_to_dict, load_model, save_model
-from scl.models.posenc import PositionalEncoder
+from scl.models.posenc import PositionalEncoder, PositionalEncoderConfig
 from scl.training.graph_data import SceneGraph, batch_logits, collate_graphs
 from scl.training.graph_metrics import (
     GraphMetrics,
@@ -88,6 +88,7 @@ class DependencyTrainConfig:
         device: Torch device.
         threads: Torch intra-op threads (``None``: leave torch's setting).
         patience: Stop after this many epochs without a better validation score.
+        posenc: Positional encoder of the centroids (the paper's: scale 1, no offset).
     """
 
     model: DependencyModelConfig = field(default_factory=DependencyModelConfig.light)
@@ -104,10 +105,12 @@ class DependencyTrainConfig:
     device: str = "cpu"
     threads: int | None = None
     patience: int | None = None
+    posenc: PositionalEncoderConfig = field(default_factory=PositionalEncoderConfig)
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["model"] = config_to_dict(self.model)
+        d["posenc"] = config_to_dict(self.posenc)
         return d
 
 
@@ -228,7 +231,7 @@ def train_dependency(
         raise ValueError("no training scenes")
     if cfg.threads is not None:
         torch.set_num_threads(cfg.threads)
-    encoder = PositionalEncoder().to(cfg.device)
+    encoder = PositionalEncoder(cfg.posenc).to(cfg.device)
     pos_weight = cfg.pos_weight if cfg.pos_weight is not None else _pos_weight(train)
     steps_per_epoch = math.ceil(len(train) / cfg.batch_size)
     total_steps = cfg.epochs * steps_per_epoch
@@ -249,7 +252,7 @@ def train_dependency(
     ck = _ckpt_dir(out)
     if (ck / "state.json").exists():
         saved = json.loads((ck / "state.json").read_text())
-        if saved.get("config") == cfg.to_dict():
+        if saved.get("config") == json.loads(json.dumps(cfg.to_dict())):
             model = load_model(ck / "model.safetensors", cfg.device)
             opt = _make_optimizer(model, cfg)
             opt.load_state_dict(torch.load(ck / "optimizer.pt", weights_only=True))
@@ -363,7 +366,9 @@ def _write_output(
             "train_seconds": float(state["elapsed_s"]),
             "pos_weight": pos_weight,
             "train_config": cfg.to_dict(),
-            "node_features": "[PositionalEncoder()(centroid) 255 || PointNet++ embedding 256]",
+            "positional_encoder": config_to_dict(cfg.posenc),
+            "node_features": "[PositionalEncoder(positional_encoder)(centroid) 255 || PointNet++ "
+            "embedding 256]",
         },
     )
 

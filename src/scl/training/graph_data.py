@@ -381,12 +381,12 @@ def load_graph_cache(path: Path) -> tuple[list[SceneGraph], dict[str, Any]]:
     return graphs, meta
 
 
-def cache_file(data_dir: Path, source: NodeFeatureSource, limit: int | None) -> Path:
-    """Where the graph cache of ``data_dir`` for ``source`` lives."""
-    key = json.dumps({"source": source.describe(), "limit": limit}, sort_keys=True)
+def cache_file(data_dir: Path, source: NodeFeatureSource, indices: Sequence[int]) -> Path:
+    """Where the graph cache of ``indices`` of ``data_dir`` for ``source`` lives."""
+    key = json.dumps({"source": source.describe(), "indices": list(indices)}, sort_keys=True)
     digest = hashlib.sha256(key.encode()).hexdigest()[:12]
     kind = source.describe()["kind"]
-    return Path(data_dir) / "cache" / f"graphs-{kind}-{digest}.npz"
+    return Path(data_dir) / "cache" / f"graphs-{kind}-{len(indices)}-{digest}.npz"
 
 
 def build_graph_cache(
@@ -396,11 +396,12 @@ def build_graph_cache(
     limit: int | None = None,
     progress: bool = True,
 ) -> Path:
-    """Compute the :class:`SceneGraph` of every index of ``data_dir`` (or reuse the cache)."""
-    path = cache_file(Path(data_dir), source, limit)
+    """Compute the :class:`SceneGraph` of the (first ``limit``) complete indices of ``data_dir``,
+    or reuse the cache of exactly those indices and that source."""
+    indices = dataset_indices(Path(data_dir), limit)
+    path = cache_file(Path(data_dir), source, indices)
     if path.exists():
         return path
-    indices = dataset_indices(Path(data_dir), limit)
     jobs = [(source, str(data_dir), i) for i in indices]
     bar = None
     if progress:
@@ -423,7 +424,8 @@ def build_graph_cache(
                     bar.update(1)
     if bar is not None:
         bar.close()
-    _save(graphs, path, {"data": str(data_dir), "source": source.describe(), "limit": limit})
+    meta = {"data": str(data_dir), "source": source.describe(), "indices": indices}
+    _save(graphs, path, meta)
     return path
 
 
