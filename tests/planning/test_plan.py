@@ -171,3 +171,32 @@ def test_plan_scene_with_a_model_times_stages():
     plan.validate()
     prob = predictor.probabilities(x)
     assert prob.shape == (4, 4) and np.all(np.diag(prob) == 0)
+
+
+def test_plan_from_detections_uses_estimated_poses_and_centroids():
+    from dataclasses import dataclass
+
+    from scl.planning import object_centroid, plan_from_detections
+
+    @dataclass
+    class Det:
+        class_index: int
+        T_world_object: np.ndarray
+        embedding: np.ndarray
+
+    def det(x, z):
+        T = np.eye(4)
+        T[:3, 3] = [x, 0.0, z]
+        return Det(7, T, np.zeros(256, np.float32))
+
+    torch.manual_seed(0)
+    predictor = DependencyPredictor(DependencyModel(DependencyModelConfig(heads=1)).eval())
+    targets = [det(0.0, 0.03), det(0.0, 0.09)]
+    initials = [det(0.3, 0.03), det(0.4, 0.03)]
+    plan = plan_from_detections(predictor, targets, initials, {0: 1, 1: 0})
+    by_target = {s.target_object: s for s in plan.steps}
+    assert by_target[0].initial_object == 1
+    assert by_target[0].pick_pose.position == (0.4, 0.0, 0.03)
+    assert by_target[1].place_pose.position == (0.0, 0.0, 0.09)
+    np.testing.assert_allclose(object_centroid(7, targets[0].T_world_object), [0, 0, 0.03])
+    plan.validate()

@@ -7,6 +7,7 @@
   trained-model wrapper ``DependencyPredictor``.
 """
 
+from scl.planning.features import detection_centroids, mesh_surface_centroid, object_centroid
 from scl.planning.graph import (
     CircularDependencyError,
     CycleRepair,
@@ -30,7 +31,12 @@ from scl.planning.plan import (
     read_plan,
     write_plan,
 )
-from scl.planning.planner import DependencyPredictor, plan_from_graph, plan_scene
+from scl.planning.planner import (
+    DependencyPredictor,
+    plan_from_detections,
+    plan_from_graph,
+    plan_scene,
+)
 
 __all__ = [
     "PLAN_FORMAT",
@@ -43,8 +49,12 @@ __all__ = [
     "PlanStep",
     "break_cycles",
     "build_dependency_graph",
+    "detection_centroids",
     "find_cycle",
     "graph_from_edges",
+    "mesh_surface_centroid",
+    "object_centroid",
+    "plan_from_detections",
     "plan_from_dict",
     "plan_from_graph",
     "plan_scene",

@@ -26,10 +26,11 @@ from scl.core.geometry import Pose
 from scl.models.dependency import DependencyModel
 from scl.models.io import config_from_dict, load_metadata, load_model
 from scl.models.posenc import PositionalEncoder, PositionalEncoderConfig
+from scl.planning.features import PosedEmbeddedObject, detection_centroids
 from scl.planning.graph import DependencyGraph, build_dependency_graph
 from scl.planning.plan import Plan, PlanFormatError, PlanStep
 
-__all__ = ["DependencyPredictor", "plan_from_graph", "plan_scene"]
+__all__ = ["DependencyPredictor", "plan_from_detections", "plan_from_graph", "plan_scene"]
 
 
 def plan_from_graph(
@@ -178,4 +179,39 @@ def plan_scene(
     timing = {**(timing_s or {}), "graph": t1 - t0}
     plan = plan_from_graph(graph, target_poses, initial_poses, correspondence, "scl", timing)
     timing["planning"] = time.perf_counter() - t1
+    return Plan(plan.planner, plan.steps, plan.dependencies, timing, plan.extra)
+
+
+def plan_from_detections(
+    predictor: DependencyPredictor,
+    target_objects: list[PosedEmbeddedObject],
+    initial_objects: list[PosedEmbeddedObject],
+    correspondence: Mapping[int, int],
+    repair: bool = True,
+    timing_s: Mapping[str, float] | None = None,
+) -> Plan:
+    """The SCL plan from perceived objects (``scl.perception.DetectedObject`` lists).
+
+    Target and initial objects are named by their position in the lists (the project's
+    detected-object indices, CONTRACT.md §5); ``correspondence`` maps target index → initial
+    index. Place poses are the target objects' estimated poses, pick poses the initial ones'.
+    """
+    t0 = time.perf_counter()
+    centroids, embeddings = detection_centroids(target_objects)
+    x = predictor.node_features(centroids, embeddings)
+    target_poses = {k: Pose.from_matrix(o.T_world_object) for k, o in enumerate(target_objects)}
+    initial_poses = {k: Pose.from_matrix(o.T_world_object) for k, o in enumerate(initial_objects)}
+    features_s = time.perf_counter() - t0
+    plan = plan_scene(
+        predictor,
+        x,
+        target_poses,
+        initial_poses,
+        correspondence,
+        ids=list(range(len(target_objects))),
+        repair=repair,
+        timing_s=timing_s,
+    )
+    timing = dict(plan.timing_s)
+    timing["graph"] = timing.get("graph", 0.0) + features_s
     return Plan(plan.planner, plan.steps, plan.dependencies, timing, plan.extra)

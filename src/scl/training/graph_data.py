@@ -49,6 +49,7 @@ from torch_geometric.data import Batch, Data
 from scl.core.errors import DatasetError
 from scl.models.dependency import all_ordered_pairs, complete_graph_edges
 from scl.models.posenc import PositionalEncoder
+from scl.planning.features import mesh_surface_centroid, object_centroid
 
 __all__ = [
     "GRAPH_CACHE_FORMAT",
@@ -126,20 +127,8 @@ class NodeFeatureSource(Protocol):
         ...
 
 
-@cache
-def mesh_surface_centroid(class_index: int) -> NDArray[np.float64]:
-    """Object-frame centroid of the class mesh's surface (limit of uniform surface samples)."""
-    from scl.objects.catalog import get_class
-
-    mesh = get_class(class_index).mesh
-    tri = np.asarray(mesh.triangles, dtype=np.float64)
-    area = np.asarray(mesh.area_faces, dtype=np.float64)
-    return (tri.mean(axis=1) * area[:, None]).sum(axis=0) / area.sum()
-
-
 def _centroid(class_index: int, T_world_object: NDArray[np.float64]) -> NDArray[np.float64]:
-    c = mesh_surface_centroid(int(class_index))
-    return T_world_object[:3, :3] @ c + T_world_object[:3, 3]
+    return object_centroid(class_index, T_world_object)
 
 
 @cache
