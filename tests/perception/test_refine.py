@@ -29,7 +29,6 @@ def test_refinement_repairs_a_split_and_a_merge(scene_and_obs):
     views = DepthView.from_observation(obs)
     cfg = PerceptionConfig()
     ids = cloud.object_ids
-    uniform = np.full(8, 1 / 8)
 
     def onehot(oid):
         return np.eye(8)[scene.object(oid).class_index]
@@ -50,8 +49,12 @@ def test_refinement_repairs_a_split_and_a_merge(scene_and_obs):
         for k, (idx, p) in enumerate(proposals)
     ]
 
-    def fit_new(idx, hint):
-        return _fit_hypothesis(cloud, idx, uniform, hint, views, cfg, seed=99)
+    def fit_new(idx, hint, quick=False):
+        # A perfect classifier: the class of the object most of the points belong to.
+        major = int(np.bincount(ids[idx][ids[idx] >= 0]).argmax())
+        return _fit_hypothesis(
+            cloud, idx, onehot(major), hint, views, cfg, seed=99, fallback=not quick
+        )
 
     final = refine_instances(cloud, hyps, fit_new, views, cfg.pose, RefineConfig())
     m = match_instances(ids, [h.indices for h in final])

@@ -92,6 +92,9 @@ def _score_observation(
         ok = det.class_index == obj.class_index
         acc["class_correct"] += int(ok)
         acc["class_total"] += 1
+        acc["classifier_only_correct"] += int(
+            int(np.argmax(det.classifier_probabilities)) == obj.class_index
+        )
         acc["confusion"][obj.class_index][det.class_index] += 1
         pe = float(np.linalg.norm(det.pose.position_array - obj.pose.position_array))
         oe = symmetric_orientation_error(
@@ -205,6 +208,7 @@ def evaluate_perception(
         "missed": [],
         "class_correct": 0,
         "class_total": 0,
+        "classifier_only_correct": 0,
         "confusion": np.zeros((8, 8), dtype=np.int64),
         "position_error_m": [],
         "orientation_error_sym": [],
@@ -272,6 +276,7 @@ def evaluate_perception(
         "false_detections_per_observation": acc["false_detections"] / max(observations, 1),
         "false_detections_total": acc["false_detections"],
         "classification_accuracy": acc["class_correct"] / max(acc["class_total"], 1),
+        "classifier_only_accuracy": acc["classifier_only_correct"] / max(acc["class_total"], 1),
         "confusion": {"classes": names, "rows_true_cols_pred": acc["confusion"].tolist()},
         "position_error_m": _quantiles(acc["position_error_m"]),
         "orientation_error_sym": _quantiles(acc["orientation_error_sym"]),
@@ -356,7 +361,8 @@ def run_evaluate(args: argparse.Namespace) -> int:
             f"  instance recovery IoU>=0.5: {s['instance_recovery_iou50']:.4f} "
             f"({s['objects_recovered']}/{s['objects_seen']}), false detections per "
             f"observation {s['false_detections_per_observation']:.3f}\n"
-            f"  classification accuracy: {s['classification_accuracy']:.4f}\n"
+            f"  classification accuracy: {s['classification_accuracy']:.4f} (classifier alone "
+            f"{s['classifier_only_accuracy']:.4f})\n"
             f"  position error median {1000 * s['position_error_m'].get('median', np.nan):.2f} mm"
             f", p95 {1000 * s['position_error_m'].get('p95', np.nan):.2f} mm\n"
             f"  sym. orientation error median "

@@ -35,8 +35,17 @@ from scl.models.pointnet2 import PointNet2Classifier, PointNet2Segmenter, normal
 from scl.perception.errors import PerceptionError
 from scl.perception.fusion import FusedCloud, FusionConfig, fuse_observation
 from scl.perception.pose import DepthView, PoseConfig, PoseEstimate, estimate_pose
-from scl.perception.refine import Hypothesis, RefineConfig, refine_instances
-from scl.perception.segmentation import SegmentationConfig, segment_cloud
+from scl.perception.refine import (
+    Hypothesis,
+    RefineConfig,
+    finalize_ownership,
+    refine_instances,
+)
+from scl.perception.segmentation import (
+    SegmentationConfig,
+    SegmentationOutput,
+    segment_cloud_detailed,
+)
 
 OracleMode = Literal["none", "masks", "classes", "full"]
 
@@ -49,10 +58,12 @@ class DetectedObject:
     """One perceived object.
 
     ``points_world`` (M, 3) its fused points (m, world frame); ``class_index`` the catalog class;
-    ``class_probabilities`` (8,) the classifier's softmax (one-hot in full-oracle mode without a
-    classifier); ``embedding`` (256,) the classifier's penultimate activation (zeros without a
-    classifier); ``pose`` / ``T_world_object`` the estimated object-frame pose (symmetry
-    representative, CONTRACT.md §1); ``confidence`` in [0, 1]: class probability × pose-fit
+    ``class_probabilities`` (8,) the probabilities the class decision used (classifier combined
+    with the segmenter's votes, see :func:`_combine`); ``classifier_probabilities`` (8,) the
+    classifier's softmax alone (one-hot in the class/full oracle modes); ``embedding`` (256,)
+    the classifier's penultimate activation (zeros without a classifier); ``pose`` /
+    ``T_world_object`` the estimated object-frame pose (symmetry representative, CONTRACT.md
+    §1); ``confidence`` in [0, 1]: class probability × pose-fit
     score; ``center_world`` the segmenter's centre estimate; ``source_object_id`` the simulator
     id the points mostly came from (only when masks were available, for evaluation);
     ``segmenter_class_votes`` (9,) the segmenter's per-point class shares (8 = background).
@@ -62,6 +73,7 @@ class DetectedObject:
     points_world: NDArray[np.float64]
     class_index: int
     class_probabilities: NDArray[np.float64]
+    classifier_probabilities: NDArray[np.float64]
     embedding: NDArray[np.float32]
     pose: Pose
     T_world_object: NDArray[np.float64]
@@ -83,7 +95,9 @@ class PerceptionConfig:
         class_prior_weight: weight of ``-log p(class)`` against the pose-fit score when several
             classes are fitted.
         refit_all_classes_below: when the best candidate explains less than this share of
-            the points, every class is fitted.
+            the points, it is refitted with anchored seeds (the segment may hold two objects).
+        segmenter_vote_weight, segmenter_vote_epsilon: how the segmenter's per-point classes
+            enter the class probabilities (0 ignores them; see :func:`_combine`).
         refine: instance refinement by model fitting (:mod:`scl.perception.refine`); ``None``
             keeps the segmenter's instances as they are.
         min_points: segments with fewer points are ignored.
@@ -98,6 +112,8 @@ class PerceptionConfig:
     max_candidates: int = 3
     class_prior_weight: float = 0.02
     refit_all_classes_below: float = 0.85
+    segmenter_vote_weight: float = 1.0
+    segmenter_vote_epsilon: float = 0.02
     min_points: int = 15
     refine: RefineConfig | None = field(default_factory=RefineConfig)
     seed: int = 0
@@ -207,32 +223,33 @@ def perceive_detailed(
 
     t1 = time.perf_counter()
     centres: list[NDArray[np.float64] | None]
-    seg_votes: list[NDArray[np.float64] | None]
+    segout: SegmentationOutput | None = None
     if oracle == "none":
         assert models.segmenter is not None
-        segs = segment_cloud(cloud, models.segmenter, cfg.segmentation)
-        segments = [s.indices for s in segs]
-        centres = [s.center_world for s in segs]
-        seg_votes = [s.class_votes for s in segs]
+        segout = segment_cloud_detailed(cloud, models.segmenter, cfg.segmentation)
+        segments = [s.indices for s in segout.segments]
+        centres = [s.center_world for s in segout.segments]
         source_ids = [_majority_id(cloud, s) for s in segments]
     else:
         segments, ids = _oracle_segments(cloud)
         centres = [None] * len(segments)
-        seg_votes = [None] * len(segments)
         source_ids = list(ids)
     keep = [k for k, s in enumerate(segments) if len(s) >= cfg.min_points]
     segments = [segments[k] for k in keep]
     centres = [centres[k] for k in keep]
-    seg_votes = [seg_votes[k] for k in keep]
     source_ids = [source_ids[k] for k in keep]
     timings["segmentation"] = time.perf_counter() - t1
 
+    def votes_of(idx: NDArray[np.intp]) -> NDArray[np.float64] | None:
+        return None if segout is None else segout.class_votes(idx)
+
     t2 = time.perf_counter()
-    probs, embs = _classify(models, cloud, segments, cfg)
+    cls_probs, embs = _classify(models, cloud, segments, cfg)
     gt = {o.id: o for o in scene.objects} if scene is not None else {}
     if oracle in ("classes", "full"):
         for k, oid in enumerate(source_ids):
-            probs[k] = np.eye(8)[gt[oid].class_index]
+            cls_probs[k] = np.eye(8)[gt[oid].class_index]
+    probs = [_combine(cls_probs[k], votes_of(idx), cfg) for k, idx in enumerate(segments)]
     timings["classification"] = time.perf_counter() - t2
 
     t3 = time.perf_counter()
@@ -248,6 +265,7 @@ def perceive_detailed(
                     idx,
                     o.class_index,
                     probs[k],
+                    cls_probs[k],
                     embs[k],
                     o.pose,
                     1.0,
@@ -270,15 +288,21 @@ def perceive_detailed(
     if oracle == "none" and cfg.refine is not None:
         counter = [len(hyps)]
 
-        def fit_new(idx: NDArray[np.intp], hint: NDArray[np.float64] | None) -> Hypothesis:
+        def fit_new(
+            idx: NDArray[np.intp], hint: NDArray[np.float64] | None, quick: bool = False
+        ) -> Hypothesis:
             p_new, _ = _classify(models, cloud, [idx], cfg)
             counter[0] += 1
-            return _fit_hypothesis(cloud, idx, p_new[0], hint, views, cfg, cfg.seed + counter[0])
+            p_comb = _combine(p_new[0], votes_of(idx), cfg)
+            return _fit_hypothesis(
+                cloud, idx, p_comb, hint, views, cfg, cfg.seed + counter[0], fallback=not quick
+            )
 
         hyps = refine_instances(cloud, hyps, fit_new, views, cfg.pose, cfg.refine)
         # Final point sets: classify again (embeddings of what each object really owns) and let
         # a confident change of mind be tested against the fit.
-        probs, embs = _classify(models, cloud, [h.indices for h in hyps], cfg)
+        cls_probs, embs = _classify(models, cloud, [h.indices for h in hyps], cfg)
+        probs = [_combine(cls_probs[k], votes_of(h.indices), cfg) for k, h in enumerate(hyps)]
         for k, h in enumerate(hyps):
             top = int(np.argmax(probs[k]))
             if top != h.class_index and probs[k][top] >= 0.5:
@@ -294,13 +318,13 @@ def perceive_detailed(
                 )
                 if _value(alt, probs[k], cfg) > _value(h, probs[k], cfg):
                     hyps[k] = alt
+        hyps = finalize_ownership(cloud, hyps, cfg.refine)
+        cls_probs, embs = _classify(models, cloud, [h.indices for h in hyps], cfg)
+        probs = [_combine(cls_probs[k], votes_of(h.indices), cfg) for k, h in enumerate(hyps)]
     timings["refine"] = time.perf_counter() - t4
     for k, h in enumerate(hyps):
         p = probs[k]
         conf = float(np.clip(p[h.class_index], 0, 1) * np.clip(h.fit.score, 0, 1))
-        vote = None
-        if oracle == "none" and k < len(seg_votes) and cfg.refine is None:
-            vote = seg_votes[k]
         objects.append(
             _detected(
                 len(objects),
@@ -308,13 +332,14 @@ def perceive_detailed(
                 h.indices,
                 h.class_index,
                 p,
+                cls_probs[k],
                 embs[k],
                 h.fit.pose,
                 conf,
                 h.fit,
                 h.center_hint_world,
                 _majority_id(cloud, h.indices),
-                vote,
+                votes_of(h.indices),
             )
         )
     timings["total"] = time.perf_counter() - t0
@@ -339,6 +364,23 @@ def _classify(
     )
 
 
+def _combine(
+    p_classifier: NDArray[np.float64],
+    votes: NDArray[np.float64] | None,
+    cfg: PerceptionConfig,
+) -> NDArray[np.float64]:
+    """Class probabilities for the decision: the classifier's softmax times the segmenter's
+    class shares over the same points (``p ∝ p_cls · (v + ε)^w``), or the classifier's alone
+    when no segmenter ran. The segmenter sees metric geometry (and colour), the classifier a
+    unit-ball-normalised cloud; either alone errs on some shapes."""
+    p = np.asarray(p_classifier, dtype=np.float64)
+    if votes is None or cfg.segmenter_vote_weight <= 0 or not np.any(votes[:8]):
+        return p
+    v = votes[:8] / max(votes[:8].sum(), 1e-12)
+    q = np.maximum(p, 1e-9) * (v + cfg.segmenter_vote_epsilon) ** cfg.segmenter_vote_weight
+    return q / q.sum()
+
+
 def _value(h: Hypothesis, p: NDArray[np.float64], cfg: PerceptionConfig) -> float:
     """Fit score plus the (weighted) log-probability of the hypothesis' class."""
     return h.fit.score + cfg.class_prior_weight * float(np.log(max(p[h.class_index], 1e-9)))
@@ -353,9 +395,10 @@ def _fit_hypothesis(
     cfg: PerceptionConfig,
     seed: int,
     classes: list[int] | None = None,
+    fallback: bool = True,
 ) -> Hypothesis:
-    """Fit the candidate classes (the classifier's likely ones; all of them when none fits
-    well) and keep the best by fit score plus class prior."""
+    """Fit the candidate classes (the likely ones) and keep the best by fit score plus class
+    prior; a poor best fit is retried with anchored seeds (``fallback``)."""
     pts = cloud.points_world[idx]
     dirs = cloud.view_dirs_world[idx]
     pose_cfg = replace(cfg.pose, seed=seed)
@@ -383,24 +426,22 @@ def _fit_hypothesis(
 
     attempt(classes, False)
     best = max(tried.values(), key=lambda h: _value(h, p, cfg))
-    if best.fit.inlier_fraction < cfg.refit_all_classes_below:
-        # A poor fit: the segment may hold two objects (fit one fully: anchored seeds) or be
-        # of a class the classifier did not consider likely.
-        attempt(classes, True)
-        best = max(tried.values(), key=lambda h: _value(h, p, cfg))
-    if best.fit.inlier_fraction < cfg.refit_all_classes_below:
-        attempt([c for c in range(8) if c not in classes], True)
+    if fallback and best.fit.inlier_fraction < cfg.refit_all_classes_below:
+        # A poor fit: the segment may hold two objects — fit one of them fully (anchored
+        # seeds); the refinement turns the rest into a proposal of its own.
+        attempt(classes[:1], True)
         best = max(tried.values(), key=lambda h: _value(h, p, cfg))
     return best
 
 
-def _detected(index, cloud, idx, cls, p, emb, pose, conf, fit, centre, source, votes):
+def _detected(index, cloud, idx, cls, p, p_cls, emb, pose, conf, fit, centre, source, votes):
     center = centre if centre is not None else pose.position_array
     return DetectedObject(
         index=index,
         points_world=cloud.points_world[idx],
         class_index=int(cls),
         class_probabilities=p,
+        classifier_probabilities=p_cls,
         embedding=emb,
         pose=pose,
         T_world_object=pose.as_matrix(),

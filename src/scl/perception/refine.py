@@ -13,7 +13,11 @@ wrong:
    ``leftover_min_points`` points are objects no proposal covered (typically two touching
    objects merged into one proposal, of which the fit took one): they become new proposals,
    classified and fitted like the others.
-4. **Refit.** Poses are refined (local ICP) on the owned points; repeat from 1.
+4. **Refit.** Poses are refined (local ICP) on the owned points.
+5. **Splits.** Touching proposals whose segmenter centres nearly coincide are fitted together;
+   when one mesh of a class likely there explains their union, they become one object (half a
+   lying cuboid is a perfect cube, so a split cuboid would otherwise stay a cube and a shifted
+   cuboid). Repeat from 1.
 
 The result is a list of :class:`Hypothesis` with final point sets, classes and poses.
 """
@@ -50,6 +54,13 @@ class RefineConfig:
         leftover_eps_m, leftover_min_samples: DBSCAN of leftover points.
         leftover_min_points: leftover clusters at least this big become new proposals.
         refit_iterations: ICP steps of each refit.
+        merge_hint_distance_m: two touching proposals whose segmenter centres lie closer than
+            this (or one of which has none) are tested for being one object split in two.
+        merge_touch_m: proposals "touch" when some of their points are this close.
+        merge_min_inliers, merge_min_probability: the merged fit must explain this share of
+            the union and its class be at least this probable there (two stacked cubes look
+            like a cuboid; their colour and shape cues say "cube", so they stay two).
+        max_merge_tests: bound on merge tests per round (each costs a classification + fit).
     """
 
     rounds: int = 2
@@ -59,6 +70,11 @@ class RefineConfig:
     leftover_min_samples: int = 4
     leftover_min_points: int = 60
     refit_iterations: int = 6
+    merge_hint_distance_m: float = 0.02
+    merge_touch_m: float = 0.005
+    merge_min_inliers: float = 0.95
+    merge_min_probability: float = 0.2
+    max_merge_tests: int = 6
 
 
 @dataclass(frozen=True)
@@ -73,8 +89,9 @@ class Hypothesis:
     center_hint_world: NDArray[np.float64] | None = None
 
 
-FitFn = Callable[[NDArray[np.intp], NDArray[np.float64] | None], Hypothesis | None]
-"""Classifies and fits a new proposal from point indices (and an optional centre hint)."""
+FitFn = Callable[..., Hypothesis | None]
+"""``fit_new(indices, centre_hint_or_None, quick=False)``: classifies and fits a new proposal;
+``quick`` skips the poor-fit retries (merge tests only need a plain fit)."""
 
 
 def _reach_m(class_index: int) -> float:
@@ -149,6 +166,58 @@ def _own(cloud, hyps, cfg, tree) -> tuple[list[Hypothesis], NDArray[np.intp]]:
     return hyps, owner
 
 
+def _merge_splits(
+    cloud: FusedCloud, hyps: list[Hypothesis], fit_new: FitFn, cfg: RefineConfig
+) -> list[Hypothesis] | None:
+    """Replace pairs of proposals that are one object split in two by one fit of their union
+    (``None`` when nothing merged)."""
+    pairs = []
+    for a in range(len(hyps)):
+        for b in range(a + 1, len(hyps)):
+            ha, hb = hyps[a], hyps[b]
+            if ha.center_hint_world is not None and hb.center_hint_world is not None:
+                gap = float(np.linalg.norm(ha.center_hint_world - hb.center_hint_world))
+                if gap > cfg.merge_hint_distance_m:
+                    continue
+            else:
+                ta, tb = ha.fit.T_world_object[:3, 3], hb.fit.T_world_object[:3, 3]
+                reach = _reach_m(ha.class_index) + _reach_m(hb.class_index)
+                if np.linalg.norm(ta - tb) > reach:
+                    continue
+                gap = float(np.linalg.norm(ta - tb))
+            pairs.append((gap, a, b))
+    pairs.sort()
+    used: set[int] = set()
+    merged: list[Hypothesis] = []
+    for _, a, b in pairs[: cfg.max_merge_tests]:
+        if a in used or b in used:
+            continue
+        ha, hb = hyps[a], hyps[b]
+        d, _ = cKDTree(cloud.points_world[ha.indices]).query(
+            cloud.points_world[hb.indices], distance_upper_bound=cfg.merge_touch_m
+        )
+        if not np.any(np.isfinite(d)):
+            continue
+        union = np.union1d(ha.indices, hb.indices)
+        hints = [h.center_hint_world for h in (ha, hb) if h.center_hint_world is not None]
+        h = fit_new(union, np.mean(hints, axis=0) if hints else None, True)
+        if h is None:
+            continue
+        ok = (
+            h.fit.inlier_fraction >= cfg.merge_min_inliers
+            and h.probabilities[h.class_index] >= cfg.merge_min_probability
+            and h.fit.free_space_violation
+            <= max(ha.fit.free_space_violation, hb.fit.free_space_violation) + 0.02
+            and h.fit.score >= min(ha.fit.score, hb.fit.score) - 0.02
+        )
+        if ok:
+            used.update((a, b))
+            merged.append(h)
+    if not merged:
+        return None
+    return [h for k, h in enumerate(hyps) if k not in used] + merged
+
+
 def refine_instances(
     cloud: FusedCloud,
     hyps: list[Hypothesis],
@@ -163,7 +232,9 @@ def refine_instances(
         return []
     tree = cKDTree(cloud.points_world)
     for _ in range(cfg.rounds):
+        before = len(hyps)
         hyps, owner = _own(cloud, hyps, cfg, tree)
+        suppressed = len(hyps) < before
         # Leftovers → new proposals.
         left = np.flatnonzero(owner < 0)
         new: list[Hypothesis] = []
@@ -175,12 +246,20 @@ def refine_instances(
                     h = fit_new(members, None)
                     if h is not None:
                         new.append(h)
-        # Refit the kept proposals on what they own.
+        # Refit the kept proposals on what they own (those whose points barely changed keep
+        # their fit).
         kept: list[Hypothesis] = []
+        changed = False
         for k, h in enumerate(hyps):
             idx = np.flatnonzero(owner == k)
             if len(idx) < cfg.min_points:
+                changed = True
                 continue
+            same = len(np.intersect1d(idx, h.indices, assume_unique=True))
+            if same >= 0.98 * max(len(idx), len(h.indices)):
+                kept.append(replace(h, indices=idx))
+                continue
+            changed = True
             fit = refine_pose(
                 cloud.points_world[idx],
                 cloud.view_dirs_world[idx],
@@ -192,7 +271,25 @@ def refine_instances(
             )
             kept.append(replace(h, indices=idx, fit=fit))
         hyps = kept + new
-    # Final ownership so that point sets match the final poses.
+        merged = _merge_splits(cloud, hyps, fit_new, cfg)
+        if merged is not None:
+            hyps = merged
+        if not (new or changed or suppressed or merged is not None):
+            break
+    return finalize_ownership(cloud, hyps, cfg, tree)
+
+
+def finalize_ownership(
+    cloud: FusedCloud,
+    hyps: list[Hypothesis],
+    config: RefineConfig | None = None,
+    tree: cKDTree | None = None,
+) -> list[Hypothesis]:
+    """Duplicate suppression and ownership once more, so that point sets match the poses."""
+    cfg = config or RefineConfig()
+    if not hyps or len(cloud) == 0:
+        return []
+    tree = tree if tree is not None else cKDTree(cloud.points_world)
     hyps, owner = _own(cloud, hyps, cfg, tree)
     final = []
     for k, h in enumerate(hyps):

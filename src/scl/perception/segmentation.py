@@ -150,14 +150,37 @@ def run_segmenter(
     return probs, centres
 
 
+@dataclass(frozen=True)
+class SegmentationOutput:
+    """Instances plus the segmenter's class of every fused point (nearest sampled point's
+    prediction, −1 beyond ``max_propagation_m``), for class votes over any point set."""
+
+    segments: list[Segment]
+    point_class: NDArray[np.intp]
+
+    def class_votes(self, indices: NDArray[np.intp]) -> NDArray[np.float64]:
+        """Share of the points per segmenter class (9,), zeros when none is known."""
+        c = self.point_class[indices]
+        counts = np.bincount(c[c >= 0], minlength=NUM_SEGMENTER_CLASSES).astype(np.float64)
+        total = counts.sum()
+        return counts / total if total else counts
+
+
 def segment_cloud(
     cloud: FusedCloud, model: PointNet2Segmenter, config: SegmentationConfig | None = None
 ) -> list[Segment]:
     """Instances of a fused cloud (see the module docstring); empty for an empty cloud."""
+    return segment_cloud_detailed(cloud, model, config).segments
+
+
+def segment_cloud_detailed(
+    cloud: FusedCloud, model: PointNet2Segmenter, config: SegmentationConfig | None = None
+) -> SegmentationOutput:
+    """:func:`segment_cloud` with per-point classes."""
     cfg = config or SegmentationConfig()
     n = len(cloud)
     if n == 0:
-        return []
+        return SegmentationOutput([], np.zeros(0, dtype=np.intp))
     rng = np.random.default_rng(cfg.seed)
     if n > cfg.num_points:
         sample = np.sort(rng.choice(n, size=cfg.num_points, replace=False))
@@ -177,13 +200,14 @@ def segment_cloud(
     remap[keep] = np.arange(len(keep))
     labels_sample = np.where(labels_sample >= 0, remap[labels_sample], -1)
     k = len(keep)
-    if k == 0:
-        return []
     # Propagate to the full cloud: vote among the nearest sampled points.
     knn = min(cfg.knn, len(sample))
     dist, nn = cKDTree(pts).query(cloud.points_world, k=knn)
     if knn == 1:
         dist, nn = dist[:, None], nn[:, None]
+    point_class = np.where(dist[:, 0] <= cfg.max_propagation_m, cls[nn[:, 0]], -1)
+    if k == 0:
+        return SegmentationOutput([], point_class)
     votes = labels_sample[nn]  # (N, knn)
     votes = np.where(dist <= cfg.max_propagation_m, votes, -1)
     tally = np.zeros((n, k + 1), dtype=np.int32)
@@ -203,4 +227,4 @@ def segment_cloud(
                 sampled_points=len(members),
             )
         )
-    return [s for s in segments if len(s.indices) >= 3]
+    return SegmentationOutput([s for s in segments if len(s.indices) >= 3], point_class)
