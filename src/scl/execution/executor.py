@@ -44,8 +44,10 @@ from scl.core.errors import SclError
 from scl.core.geometry import Pose, quat_multiply, yaw_quat
 from scl.core.scene import SceneSpec
 from scl.execution.legs import (
+    Heights,
     LegConfig,
     LegPlan,
+    check_leg_paths,
     object_top_z,
     retreat_pose,
     solve_leg,
@@ -369,7 +371,14 @@ class Episode:
         self.pending_clear: list[int] = []
         self.actions: list[ActionRecord] = []
         self.events: list[str] = []
-        self.fault_counts = {"grip_losses": 0, "nudges": 0, "noisy_placements": 0}
+        self.fault_counts = {
+            "grip_losses": 0,
+            "nudges": 0,
+            "noisy_placements": 0,
+            "unintended_contacts": 0,
+        }
+        self._touches: set = set()
+        self._body_to_object = self.world.body_to_object()
         self.tick = 0
         n = len(self.goal)
         self.sim_budget_ticks = int((cfg.sim_time_per_object_s * n + cfg.sim_time_base_s) * 240)
@@ -429,6 +438,8 @@ class Episode:
                     self.events.append(f"t={self.tick / 240:.2f}s arm {i}: vacuum lost (injected)")
         self.world.step(1)
         self.tick += 1
+        if self.tick % 4 == 0:
+            self._watch_contacts()
         if self.tick >= self.sim_budget_ticks:
             raise _BudgetExceededError(
                 f"simulated-time budget of {self.sim_budget_ticks / 240:.0f} s used up"
@@ -437,6 +448,45 @@ class Episode:
             raise _BudgetExceededError(
                 f"wall-time budget of {self.cfg.wall_budget_s:.0f} s used up"
             )
+
+    def _watch_contacts(self) -> None:
+        """Record unintended touches: an arm (tool included) against an object it is not
+        gripping or about to grip."""
+        cid = self.world.client_id
+        for i, arm in enumerate(self.arms):
+            allowed = {self.world.objects[o].body_id for o in (self.active[i],) if o is not None}
+            for c in p.getContactPoints(bodyA=arm.body_id, physicsClientId=cid):
+                body = c[2]
+                if body == self.world.table_id or body in allowed:
+                    continue
+                oid = self._body_to_object.get(body)
+                if oid is None:
+                    continue
+                key = (i, oid, self.active[i], "arm")
+                if key not in self._touches:
+                    self._touches.add(key)
+                    self.fault_counts["unintended_contacts"] += 1
+                    self.events.append(
+                        f"t={self._now_s():.2f}s arm {i} (link {c[3]}) touched object {oid} "
+                        f"while working on {self.active[i]}"
+                    )
+            held = self.holding[i]
+            if held is None:
+                continue
+            supports = set(self.supports.get(held[0], ()))
+            for c in p.getContactPoints(
+                bodyA=self.world.objects[held[0]].body_id, physicsClientId=cid
+            ):
+                oid = self._body_to_object.get(c[2])
+                if oid is None or oid in supports:
+                    continue
+                key = (i, oid, held[0], "held")
+                if key not in self._touches:
+                    self._touches.add(key)
+                    self.fault_counts["unintended_contacts"] += 1
+                    self.events.append(
+                        f"t={self._now_s():.2f}s held object {held[0]} touched object {oid}"
+                    )
 
     def _schedule(self, programs: dict[int, Generator]) -> None:
         while programs:
@@ -777,24 +827,17 @@ class Episode:
     def _replan_leg(self, i: int, plan: LegPlan) -> LegPlan | str:
         """The same grasp choice from the object's newly observed pose."""
         leg = replace(plan.leg, pick_pose=self.belief[plan.leg.object_id])
-        top = max(
-            (
-                object_top_z(self.shapes[o], pose)
-                for o, pose in self.belief.items()
-                if o != leg.object_id
-            ),
-            default=0.0,
+        top = Heights.of(
+            self.shapes, {o: pose for o, pose in self.belief.items() if o != leg.object_id}
         )
-        return solve_leg(
-            self.arms[i],
-            i,
-            self.scene,
-            self.arms[i].joint_positions(),
-            leg,
-            top,
-            self.cfg.leg,
-            self.cfg.margins,
+        q = self.arms[i].joint_positions()
+        plan = solve_leg(self.arms[i], i, self.scene, q, leg, top, self.cfg.leg, self.cfg.margins)
+        if isinstance(plan, str):
+            return plan
+        reason = check_leg_paths(
+            self.arms[i], i, self.scene, q, plan, self.cfg.leg, self.cfg.margins
         )
+        return plan if reason is None else reason
 
     def _after_failure(self, i: int, oid: int, outcome: _LegOutcome) -> Generator[None, None, None]:
         if self.cfg.closed_loop or outcome.lost:
@@ -921,7 +964,8 @@ class Episode:
         leg = plan.leg
         oid = leg.object_id
         body = self.world.objects[oid].body_id
-        hover = plan.hover_z_m
+        hover = plan.hover_pick_z_m
+        hover_place = plan.hover_place_z_m
 
         def fail(reason: str, picked=False, lost=False) -> _LegOutcome:
             return _LegOutcome(picked, False, lost, reason)
@@ -999,7 +1043,7 @@ class Episode:
             release_goal = _translated(leg.place_pose, [0.0, 0.0, cfg.release_height_m])
             tool_release = Pose.from_matrix(release_goal.as_matrix() @ np.linalg.inv(T_tool_object))
             q_above = arm.solve_ik(
-                _at_height(tool_release, hover), plan.q_above_place, accept=upright(arm)
+                _at_height(tool_release, hover_place), plan.q_above_place, accept=upright(arm)
             )
             if q_above is None:
                 q_above = plan.q_above_place
@@ -1053,7 +1097,7 @@ class Episode:
             out = yield from self._move(
                 i,
                 linear_trajectory(
-                    arm, arm.joint_positions(), _at_height(back, hover), cfg.lift_speed_m_s
+                    arm, arm.joint_positions(), _at_height(back, hover_place), cfg.lift_speed_m_s
                 ),
             )
         if not out.success:

@@ -46,6 +46,8 @@ class LegConfig:
     """The held object's lowest possible point stays this far above everything while moving
     at the transport height."""
     min_hover_above_m: float = 0.05
+    local_radius_m: float = 0.15
+    """Objects within this of a pick or place set its local hover height."""
     joint_speed_rad_s: float = 1.5
     descend_speed_m_s: float = 0.25
     contact_speed_m_s: float = 0.03
@@ -77,12 +79,42 @@ class Leg:
         return self.site.T_object_tool(self.psi_rad)
 
 
+@dataclass(frozen=True)
+class Heights:
+    """Tops of the objects the arm may pass over: ``(x, y, top z)`` per object (m)."""
+
+    tops: tuple[tuple[float, float, float], ...]
+
+    @staticmethod
+    def of(shapes, poses) -> Heights:
+        out = []
+        for oid, pose in poses.items():
+            out.append((pose.position[0], pose.position[1], object_top_z(shapes[oid], pose)))
+        return Heights(tuple(out))
+
+    def highest(self) -> float:
+        return max((t[2] for t in self.tops), default=0.0)
+
+    def near(self, xy, radius_m: float) -> float:
+        """Highest top within ``radius_m`` (horizontally) of ``xy``."""
+        best = 0.0
+        for x, y, top in self.tops:
+            if math.hypot(x - xy[0], y - xy[1]) <= radius_m:
+                best = max(best, top)
+        return best
+
+
 @dataclass
 class LegPlan:
-    """A leg with its key configurations solved and checked."""
+    """A leg with its key configurations solved and checked.
+
+    ``hover_pick_z_m`` / ``hover_place_z_m``: the tool-tip heights of the moves above the pick
+    and above the place (local heights: only what stands near each end must be cleared; the
+    transport between them is collision-checked)."""
 
     leg: Leg
-    hover_z_m: float
+    hover_pick_z_m: float
+    hover_place_z_m: float
     tool_above_pick: Pose
     tool_pre: Pose
     tool_grasp: Pose
@@ -145,13 +177,15 @@ def solve_leg(
     scene: PlanningScene,
     q_start_rad: FloatArray,
     leg: Leg,
-    top_z_m: float,
+    heights: Heights,
     cfg: LegConfig,
     margins: Margins | None = None,
+    local: bool = True,
 ) -> LegPlan | str:
     """Key configurations of ``leg`` from ``q_start_rad``, checked at those configurations
-    only (see :func:`check_leg_paths` for the motions between them). ``top_z_m`` is the highest
-    point of everything the arm may pass over (the structure and the staging area)."""
+    only (see :func:`check_leg_paths` for the motions between them). ``heights``: the tops of
+    everything the arm may pass over; with ``local`` the hover heights only clear what stands
+    within ``local_radius_m`` of each end, else everything."""
     T_ot = leg.T_object_tool
     tool_grasp = Pose.from_matrix(leg.pick_pose.as_matrix() @ T_ot)
     normal_pick = -tool_grasp.rotation_matrix[:, 2]
@@ -164,13 +198,21 @@ def solve_leg(
         return "place face points down"
     tool_pre = _translated(tool_grasp, normal_pick * cfg.pre_grasp_m)
     reach = held_radius_m(leg.shape, T_ot)
-    hover_z = max(
-        top_z_m + reach + cfg.transport_clearance_m,
+    if local:
+        top_pick = heights.near(tool_pre.position, cfg.local_radius_m)
+        top_place = heights.near(tool_release.position, cfg.local_radius_m)
+    else:
+        top_pick = top_place = heights.highest()
+    hover_pick = max(
+        top_pick + reach + cfg.transport_clearance_m,
         tool_pre.position[2] + cfg.min_hover_above_m,
+    )
+    hover_place = max(
+        top_place + reach + cfg.transport_clearance_m,
         tool_release.position[2] + cfg.min_hover_above_m,
     )
-    tool_above_pick = _at_height(tool_pre, hover_z)
-    tool_above_place = _at_height(tool_release, hover_z)
+    tool_above_pick = _at_height(tool_pre, hover_pick)
+    tool_above_place = _at_height(tool_release, hover_place)
     ok = upright(arm)
     q_ap = arm.solve_ik(tool_above_pick, q_start_rad, accept=ok)
     if q_ap is None:
@@ -244,7 +286,8 @@ def solve_leg(
     motion = float(np.sum(np.abs(q_ap - q_start_rad)) + np.sum(np.abs(q_aplace - q_ap)))
     return LegPlan(
         leg,
-        hover_z,
+        hover_pick,
+        hover_place,
         tool_above_pick,
         tool_pre,
         tool_grasp,
@@ -324,7 +367,7 @@ def check_leg_paths(
             return f"approach: {reason}"
         scene.move_object(oid, None)
         lift = linear_trajectory(
-            arm, plan.q_grasp, _at_height(plan.tool_grasp, plan.hover_z_m), cfg.lift_speed_m_s
+            arm, plan.q_grasp, _at_height(plan.tool_grasp, plan.hover_pick_z_m), cfg.lift_speed_m_s
         )
         if isinstance(lift, str):
             return f"lift: {lift}"
@@ -370,7 +413,9 @@ def check_leg_paths(
         )
         if reason is not None:
             return f"retreat: {reason}"
-        rise = linear_trajectory(arm, retreat.final_q_rad, _at_height(back, plan.hover_z_m), 0.3)
+        rise = linear_trajectory(
+            arm, retreat.final_q_rad, _at_height(back, plan.hover_place_z_m), cfg.lift_speed_m_s
+        )
         if isinstance(rise, str):
             return f"rise: {rise}"
         reason = _check_samples(scene, arm_index, rise, every, margins=m)

@@ -15,7 +15,7 @@ replaced by any of its symmetric copies: a cube turned a quarter turn is in plac
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from scl.core.geometry import Pose, quat_from_axis_angle, quat_multiply
 from scl.execution.grasps import CupSite, cup_sites
-from scl.execution.legs import Leg, LegConfig, LegPlan, check_leg_paths, object_top_z, solve_leg
+from scl.execution.legs import Heights, Leg, LegConfig, LegPlan, check_leg_paths, solve_leg
 from scl.execution.planning_scene import Margins, PlanningScene
 from scl.objects.catalog import get_class
 from scl.objects.symmetry import SYMMETRIES
@@ -139,8 +139,10 @@ class RouteFinder:
         goal_on_table: bool,
         limit: int,
     ) -> list[tuple[float, CupSite, float, Pose]]:
-        """Best (score, site, psi, goal) candidates for one leg."""
-        out = []
+        """Best (score, site, psi, goal) candidates for one leg, diversified: the best cup
+        rotation of every (site, goal) pair first, then the second best of every pair, … (a
+        site blocked by a neighbour fails for every rotation alike)."""
+        groups: list[list[tuple[float, CupSite, float, Pose]]] = []
         T_start = start.as_matrix()
         for site in cup_sites(shape, self.cup_radius_m):
             tilt_a = _site_ok(site, start, start_on_table, self.cup_radius_m, self.search)
@@ -151,6 +153,7 @@ class RouteFinder:
                 if tilt_b is None:
                     continue
                 T_goal = goal.as_matrix()
+                group = []
                 for psi in PSI_GRID_RAD:
                     T_ot = site.T_object_tool(psi)
                     score = (
@@ -159,8 +162,15 @@ class RouteFinder:
                         + self._direction_cost(T_goal @ T_ot)
                         + 3.0 * float(np.linalg.norm(site.point_object)) / 0.03
                     )
-                    out.append((score, site, psi, goal))
-        out.sort(key=lambda c: c[0])
+                    group.append((score, site, psi, goal))
+                group.sort(key=lambda c: c[0])
+                groups.append(group)
+        out: list[tuple[float, CupSite, float, Pose]] = []
+        for rank in range(len(PSI_GRID_RAD)):
+            layer = sorted((g[rank] for g in groups if len(g) > rank), key=lambda c: c[0])
+            out.extend(layer)
+            if len(out) >= limit:
+                break
         return out[:limit]
 
     # ------------------------------------------------------------------ solving
@@ -169,18 +179,35 @@ class RouteFinder:
         self,
         q_start: FloatArray,
         leg: Leg,
-        top_z_m: float,
+        heights: Heights,
         full: bool,
     ) -> LegPlan | str:
-        plan = solve_leg(
-            self.arm, self.arm_index, self.scene, q_start, leg, top_z_m, self.cfg, self.margins
-        )
-        if isinstance(plan, str) or not full:
-            return plan
-        reason = check_leg_paths(
-            self.arm, self.arm_index, self.scene, q_start, plan, self.cfg, self.margins
-        )
-        return plan if reason is None else reason
+        """Local hover heights first; everything-clearing heights when those fail."""
+        last: LegPlan | str = "not tried"
+        for local in (True, False):
+            plan = solve_leg(
+                self.arm,
+                self.arm_index,
+                self.scene,
+                q_start,
+                leg,
+                heights,
+                self.cfg,
+                self.margins,
+                local=local,
+            )
+            if isinstance(plan, str):
+                last = plan
+                continue
+            if not full:
+                return plan
+            reason = check_leg_paths(
+                self.arm, self.arm_index, self.scene, q_start, plan, self.cfg, self.margins
+            )
+            if reason is None:
+                return plan
+            last = reason
+        return last
 
     def _first_leg(
         self,
@@ -192,7 +219,7 @@ class RouteFinder:
         goals: Sequence[Pose],
         goal_on_table: bool,
         supports: tuple[int, ...],
-        top_z_m: float,
+        heights: Heights,
         limit: int,
         full: bool,
     ) -> tuple[LegPlan | None, str]:
@@ -201,7 +228,7 @@ class RouteFinder:
             shape, start, start_on_table, goals, goal_on_table, limit
         ):
             leg = Leg(object_id, shape, site, psi, start, goal, goal_on_table, supports)
-            plan = self._solve(q_start, leg, top_z_m, full)
+            plan = self._solve(q_start, leg, heights, full)
             if not isinstance(plan, str):
                 return plan, ""
             last = plan
@@ -232,14 +259,12 @@ class RouteFinder:
         believed: Mapping[int, Pose],
         shapes: Mapping[int, str],
         goal_on_table: bool = False,
-        top_z_fn: Callable[[Mapping[int, Pose]], float] | None = None,
     ) -> Route | str:
         """A route for ``object_id`` from ``start`` to ``goal`` (or why there is none).
 
         The first leg is fully checked (every motion); later legs are checked at their key
         configurations and re-planned from the observed pose after the previous leg."""
-        top = top_z_fn if top_z_fn is not None else _default_top(shapes)
-        top_z = top({k: v for k, v in believed.items() if k != object_id})
+        top_z = Heights.of(shapes, {k: v for k, v in believed.items() if k != object_id})
         goals = goal_equivalents(shape, goal)
         plan, why = self._first_leg(
             q_start,
@@ -390,10 +415,3 @@ class RouteFinder:
             q = plan.q_above_place
             here, here_table = plan.leg.place_pose, True
         return Route(tuple(legs))
-
-
-def _default_top(shapes: Mapping[int, str]) -> Callable[[Mapping[int, Pose]], float]:
-    def top(poses: Mapping[int, Pose]) -> float:
-        return max((object_top_z(shapes[oid], pose) for oid, pose in poses.items()), default=0.0)
-
-    return top

@@ -114,7 +114,7 @@ class SuctionToolSpec:
 
 
 ANGLED_SUCTION_TOOL = SuctionToolSpec(
-    body_radius_m=0.0125,
+    body_radius_m=0.008,
     body_length_m=0.05,
     cup_radius_m=0.006,
     cup_length_m=0.012,
@@ -125,8 +125,9 @@ ANGLED_SUCTION_TOOL = SuctionToolSpec(
     neck_radius_m=0.005,
 )
 """The executor's tool: a 12 mm bellows cup (it seals on the catalog's 15 mm faces; −60 kPa over
-it holds ≈ 6.8 N, the heaviest block weighs 0.32 N) on a 45° angled tube (see
-:class:`SuctionToolSpec`)."""
+it holds ≈ 6.8 N, the heaviest block weighs 0.32 N) on a 45° angled 16 mm tube (see
+:class:`SuctionToolSpec`); with the cup horizontal 8.5 mm above the table (the centre of a
+roof's end face) the tube's elbow clears the table by ≈ 3 mm."""
 
 
 @dataclass(frozen=True)
