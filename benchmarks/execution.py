@@ -69,6 +69,25 @@ def _scene_pair(suite: str, seed: int, index: int):
     return target, initial
 
 
+def static_control(target, seconds: float) -> dict:
+    """The target structure spawned exactly and left to physics for ``seconds``: how many of its
+    objects are still in place (CONTRACT §7)? Bounds what any executor can reach, since the
+    structure stands that long in an episode (PyBullet's solver lets some stacks creep)."""
+    from scl.execution.result import object_errors
+    from scl.sim.world import World
+
+    world = World()
+    try:
+        world.spawn_scene(target)
+        world.step(round(seconds * 240))
+        flags = []
+        for o in target.objects:
+            flags.append(object_errors(o.shape, world.pose(o.id), o.pose)[3])
+        return {"success": all(flags), "completion": sum(flags) / len(flags), "seconds": seconds}
+    finally:
+        world.close()
+
+
 def run_episode(job: tuple[str, int, int]) -> dict:
     """One benchmark episode → a JSON-able record."""
     suite, seed, index = job
@@ -111,6 +130,8 @@ def run_episode(job: tuple[str, int, int]) -> dict:
             plan, initial, target, ExecutorConfig(closed_loop=spec["closed"]), faults=faults
         )
         record.update(result.summary())
+        if suite == "open":
+            record["static_control"] = static_control(target, result.sim_time_s)
         record["events"] = result.events[:40]
         record["failed_action_reasons"] = [a.reason for a in result.actions if not a.success][:10]
     except Exception as exc:  # a crash is a finding: record it, keep going
@@ -196,6 +217,11 @@ def summarize(suite: str, records: list[dict], command: str) -> dict:
     }
     out["sim_s_per_object"] = sum(r["sim_time_s"] for r in ok) / max(1, objects)
     out["wall_s_per_object"] = sum(r["wall_time_s"] for r in ok) / max(1, objects)
+    controls = [r["static_control"] for r in ok if "static_control" in r]
+    if controls:
+        out["static_control_success_rate"] = float(np.mean([c["success"] for c in controls]))
+        out["static_control_completion_rate"] = float(np.mean([c["completion"] for c in controls]))
+    out["unintended_contacts"] = int(sum(r["faults"].get("unintended_contacts", 0) for r in ok))
     out["failures"] = [
         {"index": r["index"], "failure": r["failure"], "not_in_place": r["not_in_place"]}
         for r in ok
