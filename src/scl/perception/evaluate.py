@@ -322,6 +322,9 @@ def add_evaluate_parser(sub) -> None:
     ev.add_argument("--oracle", choices=("none", "masks", "classes", "full"), default="none")
     ev.add_argument("--noise-seed", type=int, default=EVAL_NOISE_SEED)
     ev.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads")
+    ev.add_argument(
+        "--no-refine", action="store_true", help="ablation: keep the segmenter's instances"
+    )
     ev.add_argument("--out", default=None, help="also write the summary JSON here")
     ev.add_argument("--json", action="store_true", help="print only the summary JSON")
     ev.set_defaults(func=run_evaluate)
@@ -339,14 +342,18 @@ def run_evaluate(args: argparse.Namespace) -> int:
             models = PerceptionModels(None, None)
     else:
         models = PerceptionModels.load(args.weights)
+    config = PerceptionConfig(refine=None) if args.no_refine else PerceptionConfig()
     summary = evaluate_perception(
         Path(args.data),
         models,
         limit=args.limit,
         oracle=args.oracle,
         noise_seed=args.noise_seed,
+        config=config,
         progress=not args.json,
     )
+    summary["command"] = "scl " + " ".join(sys.argv[1:]) if sys.argv[1:] else None
+    summary["refine"] = not args.no_refine
     text = json.dumps(summary, indent=1)
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)

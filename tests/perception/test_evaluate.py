@@ -1,0 +1,58 @@
+"""``scl evaluate-perception`` on a one-scene dataset (oracle classes: no weights needed)."""
+
+from __future__ import annotations
+
+import json
+
+from scl.cli import main
+
+
+def test_evaluate_perception_reports_every_figure(tmp_path, capsys):
+    data = tmp_path / "data"
+    assert (
+        main(
+            [
+                "generate",
+                "--num-scenes",
+                "1",
+                "--seed",
+                "5",
+                "--out",
+                str(data),
+                "--resolution",
+                "160",
+                "--split",
+                "test",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    capsys.readouterr()  # the generate summary line
+    out = tmp_path / "eval.json"
+    rc = main(
+        [
+            "evaluate-perception",
+            "--data",
+            str(data),
+            "--oracle",
+            "classes",
+            "--json",
+            "--out",
+            str(out),
+        ]
+    )
+    assert rc == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s == json.loads(out.read_text())
+    assert s["observations"] == 2 and s["oracle"] == "classes"
+    assert s["instance_recovery_iou50"] == 1.0 and s["classification_accuracy"] == 1.0
+    assert s["position_error_m"]["p95"] < 0.005
+    assert s["orientation_error_sym"]["p95"] < 0.05
+    assert 0.0 <= s["correspondence"]["accuracy"] <= 1.0
+    assert {"fusion", "pose", "total"} <= set(s["seconds_per_observation"])
+
+
+def test_evaluate_perception_rejects_a_non_dataset(tmp_path, capsys):
+    rc = main(["evaluate-perception", "--data", str(tmp_path), "--oracle", "full"])
+    assert rc == 1 and "no scenes" in capsys.readouterr().err
