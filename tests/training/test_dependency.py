@@ -290,6 +290,12 @@ def test_cli_train_and_evaluate_graph(tiny_dataset, tmp_path, capsys):
     d = report["datasets"][str(data)]
     assert d["scenes"] == 3 and 0.0 <= d["edge_f1"] <= 1.0
     assert report["threshold"] == load_metadata(out)["extra"]["threshold"]
+    mlp = tmp_path / "mlp.safetensors"
+    rc = main(
+        ["train", "mlp-baseline", "--data", str(data), "--val", str(data), "--out", str(mlp),
+         "--epochs", "1", "--mlp-hidden", "16", "--quiet", *common]
+    )  # fmt: skip
+    assert rc == 0 and load_metadata(mlp)["config"]["hidden_channels"] == [16]
 
 
 def test_cli_errors_are_one_line(tmp_path, capsys):

@@ -101,6 +101,11 @@ def extend_train_parser(train: argparse.ArgumentParser) -> None:
         default="plan-step",
         help="mlp-baseline label: the ground-truth plan's object or any valid next object",
     )
+    g.add_argument(
+        "--mlp-hidden",
+        default="192,128",
+        help="mlp-baseline hidden widths, comma-separated (default keeps the file under 10 MB)",
+    )
     _add_feature_options(g, train=True)
     original = train.get_default("func")
 
@@ -174,9 +179,17 @@ def run_train_graph(args: argparse.Namespace) -> int:
             **({f"val_{k}": v for k, v in res.val.to_dict().items()} if res.val else {}),
         }
     else:
+        from scl.models.mlp_baseline import MLPSelectionBaselineConfig
         from scl.training.mlp_baseline import MLPTrainConfig, train_mlp_baseline
 
+        try:
+            hidden = tuple(int(v) for v in args.mlp_hidden.split(",") if v.strip())
+        except ValueError:
+            raise DatasetError(
+                f"--mlp-hidden: expected integers, got {args.mlp_hidden!r}"
+            ) from None
         mcfg = MLPTrainConfig(
+            model=MLPSelectionBaselineConfig(hidden_channels=hidden),
             epochs=args.epochs or 60,
             batch_size=args.batch_size or 64,
             lr=args.lr,
@@ -234,7 +247,7 @@ def run_evaluate_graph(args: argparse.Namespace) -> int:
     for d in args.data:
         graphs = _load_many([d], source, args.workers, args.limit, progress)
         t0 = time.perf_counter()
-        probs = predict_probabilities(predictor.model, graphs)
+        probs = predict_probabilities(predictor.model, graphs, predictor.encoder)
         infer_s = time.perf_counter() - t0
         m = evaluate_graphs(graphs, probs, threshold, repair=not args.no_repair)
         nodes = [g.num_nodes for g in graphs]
