@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,8 +23,6 @@ from scl.perception.pipeline import (
     perceive,
     perceive_detailed,
 )
-
-WEIGHTS = Path(__file__).resolve().parents[2] / "src" / "scl" / "weights"
 
 
 @pytest.fixture(scope="module")
@@ -96,7 +93,6 @@ def test_nan_depth_is_tolerated(scene_and_obs):
     assert len(objects) == len(scene.objects)
 
 
-@pytest.mark.skipif(not (WEIGHTS / "segmenter.safetensors").exists(), reason="no shipped weights")
 def test_shipped_weights_perceive_the_small_scene(scene_and_obs):
     scene, obs = scene_and_obs
     objects = perceive(obs, PerceptionModels.load())

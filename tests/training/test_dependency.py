@@ -328,3 +328,19 @@ def test_mlp_baseline_samples_and_training(scenes, tmp_path):
         summary = train_mlp_baseline(small, small[:4], out, cfg)
         assert 0.0 <= summary["val_rollout_success"] <= 1.0
     assert isinstance(load_model(out), MLPSelectionBaseline)
+
+
+def test_cli_train_mixes_ground_truth_folders(tiny_dataset, tmp_path):
+    data, classifier = tiny_dataset
+    out = tmp_path / "mixed.safetensors"
+    rc = main(
+        ["train", "dependency", "--data", str(data), "--val", str(data), "--out", str(out),
+         "--features", "perceived", "--oracle", "masks", "--classifier", str(classifier),
+         "--gt-data", str(data), "--gt-limit", "2", "--epochs", "1", "--batch-size", "2",
+         "--quiet"]
+    )  # fmt: skip
+    assert rc == 0
+    extra = load_metadata(out)["extra"]
+    assert extra["features"]["kind"] == "perceived"
+    assert extra["gt_features"]["kind"] == "ground-truth"
+    assert extra["train_scenes"] == 3 + 2 and extra["val_scenes"] == 3

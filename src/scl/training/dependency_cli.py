@@ -107,6 +107,14 @@ def extend_train_parser(train: argparse.ArgumentParser) -> None:
         help="mlp-baseline hidden widths, comma-separated (default keeps the file under 10 MB)",
     )
     _add_feature_options(g, train=True)
+    g.add_argument(
+        "--gt-data",
+        action="append",
+        default=[],
+        help="extra training folder whose node features are ground-truth-derived (simulator "
+        "masks and poses, same classifier); repeatable; validation stays on --features",
+    )
+    g.add_argument("--gt-limit", type=int, default=None, help="first N scenes of each --gt-data")
     original = train.get_default("func")
 
     def dispatch(args: argparse.Namespace) -> int:
@@ -135,6 +143,11 @@ def run_train_graph(args: argparse.Namespace) -> int:
     source = feature_source(args, args.noise_seed)
     t0 = time.perf_counter()
     train = _load_many(args.data, source, args.workers, args.limit, progress)
+    gt_source = None
+    if args.gt_data:
+        as_gt = argparse.Namespace(**{**vars(args), "features": "gt"})
+        gt_source = feature_source(as_gt, args.noise_seed)
+        train += _load_many(args.gt_data, gt_source, args.workers, args.gt_limit, progress)
     val = _load_many([args.val], source, args.workers, args.limit, progress) if args.val else None
     feature_s = time.perf_counter() - t0
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -145,6 +158,8 @@ def run_train_graph(args: argparse.Namespace) -> int:
         "data": list(args.data),
         "val": args.val,
         "features": source.describe(),
+        "gt_data": list(args.gt_data),
+        "gt_features": gt_source.describe() if gt_source else None,
         "feature_seconds": feature_s,
         "train_scenes": len(train),
         "val_scenes": len(val) if val else 0,
