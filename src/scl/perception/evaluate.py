@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from scl.core.errors import DatasetError
-from scl.core.scene import SceneSpec
+from scl.core.scene import ObjectSpec, SceneSpec
 from scl.objects.catalog import get_class
 from scl.objects.symmetry import symmetric_orientation_error
 from scl.perception.correspondence import PosedObject, cost_matrix, match_objects
@@ -120,8 +120,10 @@ def _score_correspondence(
     t_all: list[DetectedObject],
     i_all: list[DetectedObject],
     acc: dict[str, Any],
+    index: int = -1,
 ) -> None:
-    """Correspondence accuracy of one scene (see the module docstring)."""
+    """Correspondence accuracy of one scene (see the module docstring); every wrong target is
+    listed in ``acc["corr_failures"]`` with why."""
     target_of_initial = dict(
         zip([o.id for o in initial.objects], initial.meta["target_ids"], strict=True)
     )
@@ -165,6 +167,9 @@ def _score_correspondence(
         for r in rows:
             j = partner[r]
             if j is None:
+                acc["corr_failures"].append(
+                    _no_partner(index, target.objects[r], t_det, pred, i_all, initial)
+                )
                 continue
             j_star = gt_match.get(r)
             no_worse = j_star is not None and (
@@ -172,11 +177,51 @@ def _score_correspondence(
             )
             ok = group_ok or no_worse
             acc["corr_correct"] += int(ok)
+            if not ok:
+                acc["corr_failures"].append(
+                    {
+                        "scene": index,
+                        "target_id": target.objects[r].id,
+                        "class": target.objects[r].shape,
+                        "reason": "a costlier partner of the class",
+                        "true_rotation_rad": float(true_angle[r, j]),
+                        "optimal_rotation_rad": float(true_angle[r, j_star])
+                        if j_star is not None
+                        else None,
+                    }
+                )
             acc["corr_gt_assignment_agree"] += int(j == gt_match.get(r))
             acc["corr_generator_agree"] += int(
                 target_of_initial.get(initial.objects[j].id) == target.objects[r].id
             )
             acc["corr_true_rotation_rad"].append(float(true_angle[r, j]))
+
+
+def _no_partner(
+    index: int,
+    obj: ObjectSpec,
+    t_det: dict[int, DetectedObject],
+    pred: dict[int, int],
+    i_all: list[DetectedObject],
+    initial: SceneSpec,
+) -> dict[str, Any]:
+    """Why target ``obj`` got no valid partner (for the failure list)."""
+    det = t_det.get(obj.id)
+    if det is None:
+        reason = "target object not recovered"
+    elif det.class_index != obj.class_index:
+        reason = f"target object classified as {get_class(det.class_index).name}"
+    elif det.index not in pred:
+        reason = "no initial detection of the class left"
+    else:
+        sid = i_all[pred[det.index]].source_object_id
+        if sid is None:
+            reason = "paired with a false initial detection"
+        elif initial.object(sid).class_index != obj.class_index:
+            reason = f"paired with a {initial.object(sid).shape} classified as {obj.shape}"
+        else:
+            reason = "paired with an initial detection owning the wrong points"
+    return {"scene": index, "target_id": obj.id, "class": obj.shape, "reason": reason}
 
 
 def evaluate_perception(
@@ -222,6 +267,7 @@ def evaluate_perception(
         "corr_generator_agree": 0,
         "corr_gt_assignment_agree": 0,
         "corr_true_rotation_rad": [],
+        "corr_failures": [],
     }
     observations = scenes_with_initial = 0
     bar = None
@@ -255,6 +301,7 @@ def evaluate_perception(
                 dets["target"][1],
                 dets["initial"][1],
                 acc,
+                index,
             )
         if bar is not None:
             bar.update(1)
@@ -302,6 +349,7 @@ def evaluate_perception(
             / max(acc["corr_total"], 1),
             "true_rotation_rad": _quantiles(acc["corr_true_rotation_rad"]),
             "tolerance_rad": CORRESPONDENCE_TOLERANCE_RAD,
+            "failures": acc["corr_failures"],
         },
         "seconds_per_observation": {k: _quantiles(v) for k, v in acc["seconds"].items()},
         "wall_s": time.perf_counter() - t_start,
