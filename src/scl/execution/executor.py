@@ -76,7 +76,7 @@ from scl.objects.catalog import get_class
 from scl.planning.plan import Plan
 from scl.scenes.initial import table_orientations
 from scl.scenes.placement import rested_pose
-from scl.sim.robot.arm import HOME_Q_RAD, UR5eArm
+from scl.sim.robot.arm import HOME_Q_RAD, MotionConfig, UR5eArm
 from scl.sim.robot.suction import SuctionConfig, SuctionGripper
 from scl.sim.robot.ur5e_model import ANGLED_SUCTION_TOOL, SuctionToolSpec, UR5eSpec
 from scl.sim.world import World
@@ -144,6 +144,13 @@ class ExecutorConfig:
     tool: SuctionToolSpec = ANGLED_SUCTION_TOOL
     suction: SuctionConfig = field(default_factory=lambda: SuctionConfig(max_force_n=6.8))
     leg: LegConfig = field(default_factory=LegConfig)
+    motion: MotionConfig = field(
+        default_factory=lambda: MotionConfig(
+            waypoint_spacing_m=0.01, waypoint_spacing_rad=0.05, max_waypoint_jump_rad=0.3
+        )
+    )
+    """Straight lines are IK-solved every centimetre (the joint-space interpolation between
+    such waypoints deviates from the line by micrometres)."""
     search: SearchConfig = field(default_factory=SearchConfig)
     margins: Margins = field(default_factory=Margins)
     correction_fraction: float = 0.8
@@ -328,7 +335,13 @@ class Episode:
         self.arms: list[UR5eArm] = []
         self.grippers: list[SuctionGripper] = []
         for base in cfg.bases():
-            arm = UR5eArm(self.world.client_id, base, spec=spec, initial_q_rad=ready_q(base, spec))
+            arm = UR5eArm(
+                self.world.client_id,
+                base,
+                spec=spec,
+                initial_q_rad=ready_q(base, spec),
+                motion=cfg.motion,
+            )
             self.arms.append(arm)
             self.grippers.append(
                 SuctionGripper(
@@ -596,16 +609,14 @@ class Episode:
         return v.min(axis=0), v.max(axis=0)
 
     def _intruders(self, oid: int, goal: Pose) -> list[int]:
-        """Other objects believed to occupy (part of) ``oid``'s goal volume."""
-        lo, hi = self._aabb(oid, goal)
-        out = []
-        for other, pose in self.belief.items():
-            if other == oid or self._held_by_any(other):
-                continue
-            olo, ohi = self._aabb(other, pose)
-            if np.all(olo < hi - 0.002) and np.all(ohi > lo + 0.002):
-                out.append(other)
-        return out
+        """Other objects believed to occupy (part of) ``oid``'s goal volume (penetrating a copy
+        of it placed at the goal by more than 1.5 mm)."""
+        poses = {
+            o: pose for o, pose in self.belief.items() if o != oid and not self._held_by_any(o)
+        }
+        self.scene.sync_objects(self.shapes, poses)
+        found = self.scene.overlapping(self.shapes[oid], goal)
+        return [o for o in found if o in poses]
 
     def _held_by_any(self, oid: int) -> bool:
         return any(h is not None and h[0] == oid for h in self.holding.values())
@@ -635,6 +646,9 @@ class Episode:
                     if b not in busy
                 ]
                 if blockers:
+                    self.events.append(
+                        f"t={self._now_s():.2f}s object {oid}: first move {blockers} out of the way"
+                    )
                     self.pending_clear.extend(b for b in blockers if b not in self.pending_clear)
                     return self._clear_task(self.pending_clear.pop(0))
             ready.append(step)
@@ -1020,7 +1034,12 @@ class Episode:
         self.holding[i] = (oid, T_tool_object)
         self._hold_commit(i)
 
+        checks = [0]
+
         def lost() -> bool:
+            checks[0] += 1
+            if checks[0] % 3 and grip.holding():
+                return False
             return not grip.check_grip().holding
 
         def lowered() -> bool:

@@ -144,6 +144,28 @@ class PlanningScene:
         else:
             self._put(body, self._T_object_com[oid], pose.as_matrix())
 
+    def overlapping(self, shape: str, pose: Pose, depth_m: float = 0.0015) -> list[int]:
+        """Objects of the scene that a ``shape`` at ``pose`` would penetrate by more than
+        ``depth_m`` (touching neighbours and supports do not count)."""
+        key = (-1, shape)
+        if key not in self._held_bodies:
+            body, T_oc = self._load(shape)
+            self._held_bodies[key] = body
+            self._held_com[shape] = T_oc
+        body = self._held_bodies[key]
+        self._put(body, self._held_com[shape], pose.as_matrix())
+        out = []
+        try:
+            for oid, obj in self.object_bodies.items():
+                points = self._near(body, obj, 0.0)
+                if points and min(pt[8] for pt in points) < -depth_m:
+                    out.append(oid)
+        finally:
+            p.resetBasePositionAndOrientation(
+                body, _HIDDEN, (0, 0, 0, 1), physicsClientId=self.client_id
+            )
+        return out
+
     # ---------------------------------------------------------------- arms
 
     def set_arm(self, arm: int, q_rad: ArrayLike, held: Held | None = None) -> None:

@@ -17,6 +17,7 @@ Rules (what a real vacuum cup can and cannot do):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -24,7 +25,6 @@ import pybullet as p
 
 from scl.core.geometry import Pose
 from scl.sim.robot.arm import UR5eArm
-from scl.sim.robot.kinematics import pose_error
 
 
 @dataclass(frozen=True)
@@ -327,8 +327,7 @@ class SuctionGripper:
             self._detach()
             return GripStatus(False, body, True, reason)
         assert self._T_tool_object is not None
-        T_tool_body = self.arm.tool_pose().inverse().compose(self._body_pose(body))
-        dp, dr = pose_error(self._T_tool_object.as_matrix(), T_tool_body.as_matrix())
+        dp, dr = self._drift(body)
         if dp > self.config.drift_position_m or dr > self.config.drift_orientation_rad:
             self._detach()
             return GripStatus(
@@ -337,6 +336,23 @@ class SuctionGripper:
         return GripStatus(True, body, False, "holding", dp, dr)
 
     # ---------------------------------------------------------------- internals
+
+    def _drift(self, body: int) -> tuple[float, float]:
+        """(m, rad) of the held body from its attach pose relative to the tool, with PyBullet's
+        own transform helpers (this runs every few simulation steps while carrying)."""
+        cid = self.client_id
+        state = p.getLinkState(
+            self.arm.body_id, self.arm.tool_link, computeForwardKinematics=True, physicsClientId=cid
+        )
+        inv_pos, inv_orn = p.invertTransform(state[4], state[5])
+        pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=cid)
+        rel_pos, rel_orn = p.multiplyTransforms(inv_pos, inv_orn, pos, orn)
+        ref = self._T_tool_object
+        assert ref is not None
+        dp = math.dist(rel_pos, ref.position)
+        dot = abs(sum(a * b for a, b in zip(rel_orn, ref.orientation, strict=True)))
+        dr = 2.0 * math.acos(min(1.0, dot))
+        return dp, dr
 
     def _constraint_exists(self, constraint_id: int) -> bool:
         cid = self.client_id
