@@ -148,6 +148,18 @@ def test_planner_rejects_missing_correspondence():
         plan_from_graph(graph, poses, {7: _pose(1)}, {1: 7, 2: 7})
 
 
+def test_planner_can_skip_unmatched_targets():
+    graph = graph_from_edges([3, 5, 8, 9], [(8, 3), (8, 5)])
+    target = {3: _pose(0.0), 5: _pose(0.05), 8: _pose(0.025, 0.04), 9: _pose(-0.08)}
+    initial = {13: _pose(0.3), 18: _pose(0.4), 19: _pose(0.5)}
+    plan = plan_from_graph(graph, target, initial, {3: 13, 8: 18, 9: 19}, skip_unmatched=True)
+    assert [s.target_object for s in plan.steps] == [3, 9, 8]
+    assert [s.level for s in plan.steps] == [0, 0, 1]
+    assert plan.dependencies == ((8, 3),)
+    assert plan.extra["unmatched_targets"] == [5]
+    plan.validate()
+
+
 def test_repair_is_reported_in_the_plan():
     p = np.full((3, 3), 0.01)
     p[1, 0], p[2, 1], p[0, 2] = 0.9, 0.9, 0.7

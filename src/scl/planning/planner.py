@@ -40,6 +40,7 @@ def plan_from_graph(
     correspondence: Mapping[int, int],
     planner: str = "scl",
     timing_s: Mapping[str, float] | None = None,
+    skip_unmatched: bool = False,
 ) -> Plan:
     """Build the plan of a dependency graph.
 
@@ -50,19 +51,25 @@ def plan_from_graph(
         correspondence: Target id -> initial id of the same physical object.
         planner: Name written to the plan.
         timing_s: Stage seconds to record.
+        skip_unmatched: Leave out the steps of target objects without a correspondence (and
+            the dependencies that name them) instead of failing; they are listed in
+            ``extra["unmatched_targets"]``. For perceived scenes, where a misclassified object
+            can leave a target without a partner of its class.
 
     Raises:
-        PlanFormatError: an object of the graph lacks a pose or a correspondence, or two target
-            objects map to the same initial object.
+        PlanFormatError: an object of the graph lacks a pose or a correspondence (unless
+            skipped), or two target objects map to the same initial object.
     """
     level = graph.level_of
     comp = graph.component_of
     order = sorted(graph.ids, key=lambda oid: (level[oid], comp[oid], oid))
+    unmatched = [tid for tid in order if tid not in correspondence]
+    if unmatched and not skip_unmatched:
+        raise PlanFormatError(f"<plan>: target object {unmatched[0]}: no initial correspondence")
+    order = [tid for tid in order if tid in correspondence]
     used: dict[int, int] = {}
     steps = []
     for k, tid in enumerate(order):
-        if tid not in correspondence:
-            raise PlanFormatError(f"<plan>: target object {tid}: no initial correspondence")
         iid = int(correspondence[tid])
         if iid in used:
             raise PlanFormatError(
@@ -95,7 +102,12 @@ def plan_from_graph(
             **graph.repair.to_dict(),
         }
     }
-    return Plan(planner, tuple(steps), graph.edges, dict(timing_s or {}), extra)
+    edges = graph.edges
+    if unmatched:
+        extra["unmatched_targets"] = unmatched
+        kept = set(order)
+        edges = tuple((a, b) for a, b in edges if a in kept and b in kept)
+    return Plan(planner, tuple(steps), edges, dict(timing_s or {}), extra)
 
 
 @dataclass
