@@ -126,10 +126,12 @@ def run_episode(job: tuple[str, int, int]) -> dict:
             record["ideal_ratio"] = ideal_two_arm_ratio(record["levels"])
             record["two_arm_wait_events"] = sum("waited" in e for e in two.events)
             return record
+        cpu0 = time.process_time()
         result = execute_plan(
             plan, initial, target, ExecutorConfig(closed_loop=spec["closed"]), faults=faults
         )
         record.update(result.summary())
+        record["cpu_time_s"] = round(time.process_time() - cpu0, 3)
         if suite == "open":
             record["static_control"] = static_control(target, result.sim_time_s)
         record["events"] = result.events[:40]
@@ -217,6 +219,11 @@ def summarize(suite: str, records: list[dict], command: str) -> dict:
     }
     out["sim_s_per_object"] = sum(r["sim_time_s"] for r in ok) / max(1, objects)
     out["wall_s_per_object"] = sum(r["wall_time_s"] for r in ok) / max(1, objects)
+    timed = [r for r in ok if "cpu_time_s" in r]
+    if timed:  # CPU seconds of the episode's process: wall time without the other jobs' share
+        out["cpu_s_per_object"] = sum(r["cpu_time_s"] for r in timed) / max(
+            1, sum(r["num_objects"] for r in timed)
+        )
     controls = [r["static_control"] for r in ok if "static_control" in r]
     if controls:
         out["static_control_success_rate"] = float(np.mean([c["success"] for c in controls]))
