@@ -158,6 +158,12 @@ class ExecutorConfig:
     in-place thresholds (so later drift keeps it in place)."""
     max_corrections_per_object: int = 3
     max_actions_per_object: float = 6.0
+    """Episode action cap: ``ceil(max_actions_per_object × N) + 4`` legs (checked before every
+    leg)."""
+    max_legs_per_task: int = 5
+    """Legs one task may execute (a direct route is 1, two re-grasps 3): a re-grasp whose
+    re-plan from the observed pose keeps ending in another put-down on the table gives up
+    here instead of looping until the time budget."""
     sim_time_per_object_s: float = 60.0
     sim_time_base_s: float = 30.0
     """Simulated-time budget of an episode: ``base + per_object × N`` seconds."""
@@ -792,6 +798,14 @@ class Episode:
         legs = list(route.legs)
         for k, plan in enumerate(legs):
             if k > 0:
+                if k >= self.cfg.max_legs_per_task:
+                    self._give_up_or_retry(
+                        oid, f"{k} legs and still not at the goal (re-grasp re-plans loop)"
+                    )
+                    return
+                if len(self.actions) >= self.max_actions:
+                    self._give_up_or_retry(oid, f"action cap {self.max_actions} reached")
+                    return
                 poses, shapes = self._sync_scene(i)
                 again = self._replan_leg(i, plan)
                 if isinstance(again, str):
@@ -810,6 +824,10 @@ class Episode:
                     if isinstance(route2, str):
                         self._give_up_or_retry(oid, f"re-grasp re-plan failed: {route2}")
                         return
+                    self.events.append(
+                        f"t={self._now_s():.2f}s object {oid}: re-grasp leg {k + 1} re-planned "
+                        f"({len(route2.legs)} leg(s)): {again}"
+                    )
                     again = route2.legs[0]
                     legs[k + 1 :] = list(route2.legs[1:])
                 plan = again
