@@ -840,6 +840,7 @@ class Episode:
             if not outcome.placed:
                 yield from self._after_failure(i, oid, outcome)
                 return
+            self.observer.expect(oid, plan.leg.place_pose)
             if plan.leg.to_table or self.cfg.closed_loop:
                 yield from self._wait_rest(i, oid)
                 self.belief[oid] = self.observer.observe(self.world).poses[oid]

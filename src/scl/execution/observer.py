@@ -35,6 +35,11 @@ class Observer(Protocol):
 
     def observe(self, world: World) -> Sighting: ...
 
+    def expect(self, object_id: int, pose: Pose) -> None:
+        """The executor released ``object_id`` at ``pose``: a tracker's motion model (where to
+        look for it next)."""
+        ...
+
 
 class OracleObserver:
     """Simulator poses (an oracle), with optional Gaussian noise and optional renders.
@@ -60,6 +65,9 @@ class OracleObserver:
         self.rotation_noise_rad = rotation_noise_rad
         self.rng = rng
         self.calls = 0
+
+    def expect(self, object_id: int, pose: Pose) -> None:
+        """Nothing to do: the oracle reads the simulator."""
 
     def observe(self, world: World) -> Sighting:
         self.calls += 1

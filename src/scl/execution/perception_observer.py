@@ -10,12 +10,14 @@ and updates a track of every object it was told about.
   rendering its model at the measured joint angles into each camera (a URDF self-filter); here
   the simulator renders exactly that model, so the pixels of every body that is neither a block
   nor the table get no depth reading. Block pixels the arm hides stay hidden.
-- **Tracking.** Detections are named after tracked objects by :func:`associate` (same class,
-  one-to-one, nearest within ``gate_m``); detections left over are then given to tracks left
-  over within ``reacquire_m`` (an object that fell or was knocked away). Only detections near a
-  rig's centre count (a block at the edge of the view is seen from one side only). A tracked
-  object nobody saw keeps its last pose: an occluded block has not moved, as far as the cameras
-  can tell. :attr:`last_seen` says which ids the latest observation actually updated.
+- **Tracking.** The executor reports every release (:meth:`PerceptionObserver.expect`, the
+  motion model), so a moved block is looked for where it was put. Detections are named after
+  tracked objects by :func:`associate` (same class, one-to-one, nearest within ``gate_m``);
+  detections left over are then given to tracks left over within ``reacquire_m`` (an object
+  that fell or was knocked away). Only detections near a rig's centre count (a block at the
+  edge of the view is seen from one side only). A tracked object nobody saw keeps its last
+  pose: an occluded block has not moved, as far as the cameras can tell. :attr:`last_seen`
+  says which ids the latest observation actually updated.
 
 The simulator's poses are never read; the only simulator knowledge used is which bodies are
 the robot (the self-filter) — the observer does not even know which block is which body.
@@ -147,6 +149,11 @@ class PerceptionObserver:
                 if np.hypot(*(d.pose.position_array[:2] - np.asarray(center))) <= cfg.roi_radius_m:
                     dets.append(Detection(len(dets), d.class_index, d.pose))
         return dets, last
+
+    def expect(self, object_id: int, pose: Pose) -> None:
+        """The motion model: a released object is looked for where it was released."""
+        if object_id in self.tracks:
+            self.tracks[object_id] = (self.tracks[object_id][0], pose)
 
     def observe(self, world: World) -> Sighting:
         self.calls += 1
