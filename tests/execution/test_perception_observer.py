@@ -75,3 +75,21 @@ def test_tracks_follow_the_objects_from_images_only(world_with_arm, models):
     for oid in seen:
         err = np.linalg.norm(sighting.poses[oid].position_array - truth[oid].position_array)
         assert err < 0.004, (oid, err)
+
+
+def test_a_second_look_with_nothing_moved_reuses_the_images(world_with_arm, models):
+    world, scene, _ = world_with_arm
+    tracks = {o.id: (o.class_index, o.pose) for o in scene.objects}
+    observer = PerceptionObserver(
+        models,
+        tracks,
+        np.random.default_rng(1),
+        ObserverConfig(rig_centers_xy=((0.0, 0.0),), resolution_px=128),
+    )
+    first = observer.observe(world)
+    world.step(1)
+    second = observer.observe(world)
+    assert observer.reused == 1 and second.observation is first.observation
+    world.step(120)  # half a second later: look again
+    third = observer.observe(world)
+    assert observer.reused == 1 and third.observation is not first.observation

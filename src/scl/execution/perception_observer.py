@@ -57,13 +57,17 @@ class ObserverConfig:
         resolution_px: Image size of every camera.
         gate_m: Association gate for tracked objects.
         reacquire_m: Second-stage gate for objects that moved a lot (fell, were knocked).
+        reuse_within_s: An observation asked for within this many simulated seconds of the
+            previous one, with every robot joint where it was, reuses that one's images (the
+            executor asks twice after a place: for the placed block, then for everything).
     """
 
     rig_centers_xy: tuple[tuple[float, float], ...] = ((0.0, 0.0), (0.0, -0.31))
     roi_radius_m: float = 0.24
     resolution_px: int = RIG_RESOLUTION_PX
     gate_m: float = 0.03
-    reacquire_m: float = 0.25
+    reacquire_m: float = 0.45
+    reuse_within_s: float = 0.25
 
 
 def self_filter(observation: Observation) -> Observation:
@@ -110,7 +114,10 @@ class PerceptionObserver:
         self.noise = noise if noise is not None else DepthNoise.default()
         self.perception = perception
         self.calls = 0
+        self.reused = 0
+        """Observations answered from the previous images (the robot had not moved since)."""
         self.last_seen: set[int] = set()
+        self._cache: tuple[float, np.ndarray, list[Detection], Observation | None] | None = None
 
     @staticmethod
     def for_plan(
@@ -155,9 +162,31 @@ class PerceptionObserver:
         if object_id in self.tracks:
             self.tracks[object_id] = (self.tracks[object_id][0], pose)
 
+    def _robot_state(self, world: World) -> np.ndarray:
+        """Every robot joint angle (rad), concatenated: the robot's own proprioception."""
+        cid = world.client_id
+        angles = []
+        for body in self._robot_bodies(world):
+            n = p.getNumJoints(body, physicsClientId=cid)
+            if n:
+                angles += [s[0] for s in p.getJointStates(body, range(n), physicsClientId=cid)]
+        return np.array(angles)
+
     def observe(self, world: World) -> Sighting:
         self.calls += 1
-        dets, obs = self.detect(world)
+        state = self._robot_state(world)
+        cached = self._cache
+        if (
+            cached is not None
+            and world.sim_time_s - cached[0] <= self.config.reuse_within_s
+            and cached[1].shape == state.shape
+            and np.allclose(cached[1], state, atol=1e-4)
+        ):
+            dets, obs = cached[2], cached[3]  # nothing moved since: the same images
+            self.reused += 1
+        else:
+            dets, obs = self.detect(world)
+            self._cache = (world.sim_time_s, state, dets, obs)
         known = [KnownObject(k, c, pose) for k, (c, pose) in self.tracks.items()]
         named = associate(dets, known, self.config.gate_m)
         rest_d = [d for d in dets if d.index not in named]
