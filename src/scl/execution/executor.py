@@ -624,6 +624,14 @@ class Episode:
         found = self.scene.overlapping(self.shapes[oid], goal)
         return [o for o in found if o in poses]
 
+    def _at_own_goal(self, oid: int) -> bool:
+        """``oid`` is placed and believed in place: if it overlaps another object's goal, the
+        two goals overlap (estimated target poses), and moving it away cannot help."""
+        if self.status.get(oid) != "placed" or oid not in self.goal:
+            return False
+        dp, _, ds, _ = object_errors(self.shapes[oid], self.belief[oid], self.goal[oid])
+        return dp <= IN_PLACE_POSITION_M and ds <= IN_PLACE_ORIENTATION
+
     def _held_by_any(self, oid: int) -> bool:
         return any(h is not None and h[0] == oid for h in self.holding.values())
 
@@ -646,11 +654,10 @@ class Episode:
             if any(s in busy for s in self.supports.get(oid, ())):
                 continue
             if self.cfg.closed_loop:
-                blockers = [
-                    b
-                    for b in self._sitting_on(oid) + self._intruders(oid, step.place_pose)
-                    if b not in busy
+                intruders = [
+                    b for b in self._intruders(oid, step.place_pose) if not self._at_own_goal(b)
                 ]
+                blockers = [b for b in self._sitting_on(oid) + intruders if b not in busy]
                 if blockers:
                     self.events.append(
                         f"t={self._now_s():.2f}s object {oid}: first move {blockers} out of the way"
