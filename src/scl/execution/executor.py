@@ -1036,9 +1036,10 @@ class Episode:
         past = _translated(plan.tool_grasp, -normal * cfg.overshoot_m)
         touched = False
         for target, speed in ((slow, cfg.descend_speed_m_s), (past, cfg.contact_speed_m_s)):
-            out = yield from self._move(
-                i, linear_trajectory(arm, arm.joint_positions(), target, speed), grip.cup_in_contact
-            )
+            line = linear_trajectory(arm, arm.joint_positions(), target, speed)
+            if isinstance(line, str) and target is past:
+                line = self._shorter_approach(arm, plan.tool_grasp, normal, speed, line)
+            out = yield from self._move(i, line, grip.cup_in_contact)
             if not out.success:
                 yield from self._back_off(i, hover)
                 return fail(f"approach: {out.reason}")
@@ -1148,6 +1149,19 @@ class Episode:
         if not out.success:
             self.events.append(f"arm {i}: retreat after placing object {oid}: {out.reason}")
         return _LegOutcome(True, True, False, "placed")
+
+    def _shorter_approach(
+        self, arm: UR5eArm, tool_grasp: Pose, normal: np.ndarray, speed: float, why: str
+    ) -> Trajectory | str:
+        """The contact approach with less overshoot past the face (the full overshoot can end
+        past a wrist singularity, where the straight line is refused); ``why`` when none is
+        feasible."""
+        for share in (0.5, 0.25, 0.0):
+            end = _translated(tool_grasp, -normal * self.cfg.leg.overshoot_m * share)
+            line = linear_trajectory(arm, arm.joint_positions(), end, speed)
+            if not isinstance(line, str):
+                return line
+        return why
 
     def _back_off(self, i: int, hover: float) -> Generator[None, None, None]:
         arm = self.arms[i]
