@@ -58,3 +58,16 @@ def two_towers_pair():
         [obj(0, "cube", (-0.08, 0.0, 0.015)), obj(1, "cube", (0.08, 0.0, 0.015))],
         [obj(0, "cube", (-0.08, 0.33, 0.015)), obj(1, "cube", (0.08, 0.33, 0.015))],
     )
+
+
+@pytest.fixture
+def roll_pair():
+    """A ccuboid lying on one long side that must lie on the opposite one: a half roll, which
+    one suction grasp cannot do (the cup turns a face at most from up to sideways), so the
+    route puts it down once on the table and picks it again by another face."""
+    on_minus_x = tuple(quat_multiply(yaw_quat(0.4), quat_from_axis_angle([0, 1, 0], math.pi / 2)))
+    on_plus_x = tuple(quat_multiply(yaw_quat(0.2), quat_from_axis_angle([0, 1, 0], -math.pi / 2)))
+    return pair(
+        [obj(0, "ccuboid", (0.0, 0.0, 0.015), on_plus_x)],
+        [obj(0, "ccuboid", (0.0, 0.33, 0.015), on_minus_x)],
+    )

@@ -61,6 +61,20 @@ def test_quarter_turn_flip_is_executed(flip_pair) -> None:
     assert result.objects[0].orientation_error_sym < 0.01
 
 
+def test_regrasp_via_the_table_and_the_leg_cap(roll_pair) -> None:
+    """The half roll goes via the table (a re-grasp, then the place); with one leg allowed per
+    task the executor stops after the put-down with a recorded reason, instead of looping."""
+    target, initial = roll_pair
+    plan = ground_truth_plan(target, initial)
+    result = execute_plan(plan, initial, target)
+    assert result.success, (result.events, result.actions)
+    assert [a.kind for a in result.actions] == ["regrasp", "place"]
+    capped = execute_plan(plan, initial, target, ExecutorConfig(max_legs_per_task=1))
+    assert not capped.success
+    assert [a.kind for a in capped.actions] == ["regrasp"]
+    assert any("max_legs_per_task" in e for e in capped.events)
+
+
 def test_closed_loop_corrects_noisy_placements(stack_pair) -> None:
     target, initial = stack_pair
     faults = FaultConfig(placement_noise_position_m=0.006, seed=3)

@@ -807,7 +807,7 @@ class Episode:
             if k > 0:
                 if k >= self.cfg.max_legs_per_task:
                     self._give_up_or_retry(
-                        oid, f"{k} legs and still not at the goal (re-grasp re-plans loop)"
+                        oid, f"still not at the goal after {k} legs (max_legs_per_task)"
                     )
                     return
                 if len(self.actions) >= self.max_actions:
