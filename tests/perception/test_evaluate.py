@@ -49,6 +49,9 @@ def test_evaluate_perception_reports_every_figure(tmp_path, capsys):
     assert s["instance_recovery_iou50"] == 1.0 and s["classification_accuracy"] == 1.0
     assert s["position_error_m"]["p95"] < 0.005
     assert s["orientation_error_sym"]["p95"] < 0.05
+    kinds = s["by_observation"]
+    assert set(kinds) == {"target", "initial"}
+    assert sum(k["objects_seen"] for k in kinds.values()) == s["objects_seen"]
     corr = s["correspondence"]
     assert 0.0 <= corr["accuracy"] <= 1.0
     wrong = corr["target_objects"] - round(corr["accuracy"] * corr["target_objects"])

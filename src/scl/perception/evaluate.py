@@ -197,6 +197,21 @@ def _score_correspondence(
             acc["corr_true_rotation_rad"].append(float(true_angle[r, j]))
 
 
+_KIND_COUNTERS = ("objects_seen", "recovered", "false_detections", "class_correct", "class_total")
+
+
+def _kind_summary(counts: dict[str, int]) -> dict[str, Any]:
+    """Recovery, false detections and classification of one kind of observation."""
+    n = max(counts.get("observations", 0), 1)
+    return {
+        "observations": counts.get("observations", 0),
+        "objects_seen": counts["objects_seen"],
+        "instance_recovery_iou50": counts["recovered"] / max(counts["objects_seen"], 1),
+        "false_detections_per_observation": counts["false_detections"] / n,
+        "classification_accuracy": counts["class_correct"] / max(counts["class_total"], 1),
+    }
+
+
 def _no_partner(
     index: int,
     obj: ObjectSpec,
@@ -270,6 +285,7 @@ def evaluate_perception(
         "corr_failures": [],
     }
     observations = scenes_with_initial = 0
+    by_kind: dict[str, dict[str, int]] = {}
     bar = None
     if progress:
         from tqdm import tqdm
@@ -290,7 +306,12 @@ def evaluate_perception(
                 warnings.simplefilter("ignore", UserWarning)
                 result = perceive_detailed(noisy, models, config, oracle=oracle, scene=scene)
             observations += 1
+            before = {k: acc[k] for k in _KIND_COUNTERS}
             dets[which] = (_score_observation(result, scene, acc), result.objects)
+            kind = by_kind.setdefault(which, dict.fromkeys(_KIND_COUNTERS, 0))
+            for k in _KIND_COUNTERS:
+                kind[k] += acc[k] - before[k]
+            kind["observations"] = kind.get("observations", 0) + 1
         if "target" in dets and "initial" in dets and rec.initial is not None:
             scenes_with_initial += 1
             _score_correspondence(
@@ -323,6 +344,7 @@ def evaluate_perception(
         "false_detections_per_observation": acc["false_detections"] / max(observations, 1),
         "false_detections_total": acc["false_detections"],
         "classification_accuracy": acc["class_correct"] / max(acc["class_total"], 1),
+        "by_observation": {k: _kind_summary(v) for k, v in by_kind.items()},
         "classifier_only_accuracy": acc["classifier_only_correct"] / max(acc["class_total"], 1),
         "confusion": {"classes": names, "rows_true_cols_pred": acc["confusion"].tolist()},
         "position_error_m": _quantiles(acc["position_error_m"]),
@@ -416,7 +438,13 @@ def run_evaluate(args: argparse.Namespace) -> int:
             f"  instance recovery IoU>=0.5: {s['instance_recovery_iou50']:.4f} "
             f"({s['objects_recovered']}/{s['objects_seen']}), false detections per "
             f"observation {s['false_detections_per_observation']:.3f}\n"
-            f"  classification accuracy: {s['classification_accuracy']:.4f} (classifier alone "
+            + "".join(
+                f"    {kind}: recovery {k['instance_recovery_iou50']:.4f} of {k['objects_seen']}, "
+                f"false/observation {k['false_detections_per_observation']:.3f}, classes "
+                f"{k['classification_accuracy']:.4f}\n"
+                for kind, k in s["by_observation"].items()
+            )
+            + f"  classification accuracy: {s['classification_accuracy']:.4f} (classifier alone "
             f"{s['classifier_only_accuracy']:.4f})\n"
             f"  position error median {1000 * s['position_error_m'].get('median', np.nan):.2f} mm"
             f", p95 {1000 * s['position_error_m'].get('p95', np.nan):.2f} mm\n"
