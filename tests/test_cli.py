@@ -1,3 +1,4 @@
+import json
 import subprocess
 import sys
 
@@ -6,6 +7,7 @@ import numpy as np
 from scl.cli import main
 from scl.core.capture import read_capture
 from scl.core.scene import write_scene
+from scl.planning.plan import read_plan
 from scl.scenes.generator import GeneratorConfig, StructureGenerator
 
 
@@ -14,7 +16,7 @@ def run(*args):
 
 
 def test_every_command_has_help():
-    for cmd in ("generate", "render", "demo"):
+    for cmd in ("generate", "render", "demo", "plan", "run", "train", "evaluate-graph"):
         result = run(cmd, "--help")
         assert result.returncode == 0 and "usage" in result.stdout
 
@@ -47,9 +49,17 @@ def test_render_of_a_malformed_scene_is_a_one_line_error(tmp_path):
     assert not (tmp_path / "c").exists()
 
 
-def test_demo_writes_a_report(tmp_path):
-    result = run("demo", "--out", str(tmp_path / "demo"), "--seed", "1")
+def test_demo_runs_the_whole_pipeline(tmp_path):
+    out = tmp_path / "demo"
+    result = run("demo", "--out", str(out), "--seed", "1")
     assert result.returncode == 0, result.stderr
-    for name in ("index.html", "target_cameras.png", "initial_cameras.png", "target.json"):
-        assert (tmp_path / "demo" / name).exists()
-    assert "objects" in result.stdout
+    for name in ("index.html", "target_cameras.png", "initial_cameras.png", "target.json",
+                 "initial.json", "plan.json", "result.json", "metrics.json"):  # fmt: skip
+        assert (out / name).exists(), name
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["closed_loop"] is True and metrics["observations"] > 0
+    assert metrics["plan_steps"] >= metrics["objects"] - 1
+    assert 0.0 <= metrics["completion"] <= 1.0
+    plan = read_plan(out / "plan.json")
+    assert plan.planner == "scl" and plan.timing_s["perception"] > 0
+    assert "completion" in result.stdout

@@ -9,7 +9,11 @@ Usage:
     scl evaluate-graph --data DIR [--data DIR2] [--weights FILE] [--features perceived|gt] [--json]
     scl evaluate-perception --data DIR [--weights DIR] [--oracle none|masks|full] [--json]
     scl render --scene target.json --out capture/ [--noise] [--resolution 512]
-    scl demo [--out scl-demo] [--seed 0]
+    scl plan --target T.json|CAPTURE [--initial I.json|CAPTURE] [--planner scl|oracle]
+             --out plan.json
+    scl run --target T.json [--initial I.json] [--planner scl|oracle] [--robots 1|2]
+            [--closed-loop] --out result.json
+    scl demo [--out scl-demo] [--seed 0] [--open-loop]
 """
 
 from __future__ import annotations
@@ -111,7 +115,8 @@ def _cmd_render(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     from scl.demo import run_demo
 
-    run_demo(Path(args.out), seed=args.seed)
+    weights = Path(args.weights) if args.weights else None
+    run_demo(Path(args.out), seed=args.seed, weights=weights, closed_loop=not args.open_loop)
     return 0
 
 
@@ -149,6 +154,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_evaluate_parser(sub)
     add_evaluate_graph_parser(sub)
 
+    from scl.run import add_run_parsers
+
+    add_run_parsers(sub)
+
     render = sub.add_parser(
         "render", help="render a scene file with the camera rig into a capture folder (§4)"
     )
@@ -172,6 +181,10 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help="generate a scene and run the pipeline; write a report")
     demo.add_argument("--out", default="scl-demo", help="report folder")
     demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--weights", help="folder with segmenter/classifier/dependency weights")
+    demo.add_argument(
+        "--open-loop", action="store_true", help="no re-observation and correction after places"
+    )
     demo.set_defaults(func=_cmd_demo)
     return parser
 

@@ -1,9 +1,18 @@
-"""``scl demo``: one command that shows what the pipeline does, end to end as far as it exists.
+"""``scl demo``: the whole pipeline on one generated scene, with a report.
 
-Today it generates a target structure and an initial layout, renders both from the camera rigs,
-checks the structure's ground truth in physics, and writes a report folder (``index.html`` +
-images + scene files). Perception, the dependency graph, planning and robot execution join the
-report as their issues land; the report says which stages ran.
+1. generate a target structure (physics-checked ground truth) and an initial layout of the same
+   blocks in the staging area;
+2. render both from the three-camera rigs with the default sensor noise;
+3. perceive both scenes from the images alone (shipped segmenter, classifier, pose estimation),
+   pair initial with target objects, predict the dependency graph (shipped GATv2 model) and write
+   the plan;
+4. execute the plan with the simulated UR5e and its suction cup (real physics, no teleport);
+5. measure against the ground truth (perception, graph, CONTRACT §7 metrics) and write a report
+   folder: ``index.html``, camera montages, the built structure, the scene, plan and result
+   files and ``metrics.json``.
+
+The ground truth is used only in step 5 and to name detections after the scene files' ids
+(:func:`scl.pipeline.name_plan`); the robot acts on the estimates.
 """
 
 from __future__ import annotations
@@ -12,74 +21,209 @@ import html
 import json
 import time
 from pathlib import Path
+from typing import Any
 
-from scl.core.scene import write_scene
+import numpy as np
+
+from scl.core.scene import SceneSpec, write_scene
 from scl.data.seeds import scene_seed
+from scl.execution.executor import ExecutorConfig, execute_plan
+from scl.execution.perception_observer import PerceptionObserver
+from scl.execution.result import write_result
+from scl.pipeline import MethodModels, name_plan, plan_from_observations
+from scl.planning.plan import write_plan
 from scl.scenes.generator import GeneratorConfig, StructureGenerator
 from scl.scenes.initial import generate_initial_layout
-from scl.sim.camera import default_rig
+from scl.sim.camera import DepthNoise, default_rig
+from scl.sim.world import World
 from scl.viz import frame_panels, montage, save_png
 
 
-def run_demo(out: Path, seed: int = 0) -> dict:
-    """Run the demo and write its report to ``out``; returns the printed metrics."""
+def _edge_scores(predicted: set[tuple[int, int]], true: set[tuple[int, int]]) -> dict[str, Any]:
+    hit = len(predicted & true)
+    precision = hit / len(predicted) if predicted else float(not true)
+    recall = hit / len(true) if true else 1.0
+    return {
+        "edge_precision": round(precision, 4),
+        "edge_recall": round(recall, 4),
+        "graph_exact": predicted == true,
+    }
+
+
+def _perception_scores(outcome, target: SceneSpec, initial: SceneSpec, plan) -> dict[str, Any]:
+    naming = plan.extra["naming"]
+    cls_t = {o.id: o.class_index for o in target.objects}
+    cls_i = {o.id: o.class_index for o in initial.objects}
+    return {
+        "target_detections": len(outcome.target_objects),
+        "initial_detections": len(outcome.initial_objects),
+        "target_objects_named": f"{len(naming['target'])}/{len(target.objects)}",
+        "initial_objects_named": f"{len(naming['initial'])}/{len(initial.objects)}",
+        "classes_right": sum(
+            outcome.target_objects[int(k)].class_index == cls_t[v]
+            for k, v in naming["target"].items()
+        )
+        + sum(
+            outcome.initial_objects[int(k)].class_index == cls_i[v]
+            for k, v in naming["initial"].items()
+        ),
+    }
+
+
+def _mean(values: list[float], digits: int) -> float | None:
+    return round(float(np.mean(values)), digits) if values else None
+
+
+def _render_scene(scene: SceneSpec, center_xy, path: Path) -> None:
+    world = World()
+    try:
+        world.spawn_scene(scene)
+        obs = world.observe(default_rig(center_xy))
+        save_png(montage([frame_panels(obs.frames[0])[:1] + frame_panels(obs.frames[1])[:1]]), path)
+    finally:
+        world.close()
+
+
+def run_demo(
+    out: Path, seed: int = 0, weights: Path | None = None, closed_loop: bool = True
+) -> dict:
+    """Run the demo and write its report to ``out``; returns the printed metrics. ``weights``:
+    a folder with the three weight files instead of the shipped ones; ``closed_loop``: re-observe
+    with the cameras after every place and correct (else open loop)."""
+    models = MethodModels.load(weights)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
+    rng = np.random.default_rng([seed, 7])
+    noise = DepthNoise.default()
     with StructureGenerator(GeneratorConfig()) as gen:
-        result = gen.generate(scene_seed(seed, "test", 0))
-        target = result.scene
+        generated = gen.generate(scene_seed(seed, "test", 0))
+        target = generated.scene
         initial = generate_initial_layout(
             target, scene_seed(seed, "test", 0, "layout"), world=gen.world
         )
         t_gen = time.perf_counter()
-        images = {}
+        images, observations = {}, {}
         for name, scene, center in (
             ("target", target, (0.0, 0.0)),
             ("initial", initial, tuple(initial.meta["staging_center_xy"])),
         ):
             gen.world.reset()
             gen.world.spawn_scene(scene)
-            obs = gen.world.observe(default_rig(center))
+            obs = gen.world.observe(default_rig(center), rng=rng, noise=noise)
+            observations[name] = obs
             path = out / f"{name}_cameras.png"
             save_png(montage([frame_panels(f) for f in obs.frames]), path)
             images[name] = path.name
+    t_render = time.perf_counter()
     write_scene(target, out / "target.json")
     write_scene(initial, out / "initial.json")
-    levels = target.meta["levels"]
-    metrics = {
-        "objects": len(target.objects),
-        "levels": 1 + max(levels),
+
+    outcome = plan_from_observations(observations["target"], observations["initial"], models)
+    plan, left_out = name_plan(outcome, target, initial)
+    write_plan(plan, out / "plan.json")
+    t_plan = time.perf_counter()
+
+    planned = {s.target_object for s in plan.steps}
+    target_planned = SceneSpec(
+        tuple(o for o in target.objects if o.id in planned),
+        tuple((a, b) for a, b in target.dependencies if a in planned and b in planned),
+        target.meta,
+    )
+    observer = None
+    if closed_loop:
+        observer = PerceptionObserver.for_plan(
+            plan, initial, models.perception, np.random.default_rng([seed, 8])
+        )
+    config = ExecutorConfig(closed_loop=closed_loop)
+    result = execute_plan(plan, initial, target_planned, config, observer=observer)
+    write_result(result, plan, out / "result.json")
+    t_exec = time.perf_counter()
+    achieved = {o.target_object: o.achieved_pose for o in result.objects}
+    built = target.with_poses(achieved) if achieved else target
+    built = SceneSpec(tuple(o for o in built.objects if o.id in achieved), (), built.meta)
+    if built.objects:
+        _render_scene(built, (0.0, 0.0), out / "built.png")
+        images["built"] = "built.png"
+
+    in_place = sum(o.in_place for o in result.objects)
+    n = len(target.objects)
+    metrics: dict[str, Any] = {
+        "objects": n,
+        "levels": 1 + max(target.meta["levels"]),
         "dependencies": len(target.dependencies),
         "bridges": len(target.meta["bridges"]),
-        "generator_attempts": result.attempts,
-        "generate_s": round(t_gen - t0, 3),
-        "render_s": round(time.perf_counter() - t_gen, 3),
-        "stages_run": ["generate", "physics ground truth", "render"],
-        "stages_pending": ["perception", "dependency graph", "plan", "robot execution"],
+        **_perception_scores(outcome, target, initial, plan),
+        **_edge_scores(set(plan.dependencies), set(target.dependencies)),
+        "plan_levels": plan.num_levels,
+        "plan_steps": len(plan.steps),
+        "cycle_repaired": bool(plan.extra["graph"].get("repaired", False)),
+        "success": in_place == n,
+        "completion": round(in_place / n, 4),
+        "steps_per_object": round(result.executed_actions / n, 3),
+        "position_error_mean_m": _mean([o.position_error for o in result.objects], 5),
+        "orientation_error_sym_mean": _mean([o.orientation_error_sym for o in result.objects], 5),
+        "closed_loop": closed_loop,
+        "observations": observer.calls if observer else 0,
+        "corrections": result.count("correction"),
+        "execution_failure": result.failure,
+        "perception_s": round(outcome.timing_s["perception"], 3),
+        "graph_and_plan_s": round(
+            outcome.timing_s["correspondence"]
+            + outcome.timing_s["graph"]
+            + outcome.timing_s["planning"],
+            4,
+        ),
+        "robot_sim_s": round(result.sim_time_s, 2),
+        "generate_s": round(t_gen - t0, 2),
+        "render_s": round(t_render - t_gen, 2),
+        "plan_wall_s": round(t_plan - t_render, 2),
+        "execute_wall_s": round(t_exec - t_plan, 2),
     }
     (out / "metrics.json").write_text(json.dumps(metrics, indent=1) + "\n")
-    _write_html(out, target, metrics, images)
+    _write_html(out, target, plan, metrics, images, left_out)
     for key, value in metrics.items():
-        print(f"{key:>20}: {value}")
-    print(f"{'report':>20}: {out / 'index.html'}")
+        print(f"{key:>28}: {value}")
+    print(f"{'report':>28}: {out / 'index.html'}")
     return metrics
 
 
-def _write_html(out: Path, target, metrics: dict, images: dict[str, str]) -> None:
+def _write_html(
+    out: Path, target, plan, metrics: dict, images: dict[str, str], notes: list[str]
+) -> None:
     rows = "".join(
         f"<tr><th>{html.escape(k)}</th><td>{html.escape(str(v))}</td></tr>"
         for k, v in metrics.items()
     )
-    deps = ", ".join(f"{a}→{b}" for a, b in target.dependencies) or "none"
+    true_deps = ", ".join(f"{a}→{b}" for a, b in target.dependencies) or "none"
+    pred_deps = ", ".join(f"{a}→{b}" for a, b in plan.dependencies) or "none"
+    steps = "".join(
+        f"<tr><td>{s.step}</td><td>{s.level}</td><td>{s.target_object}</td>"
+        f"<td>{s.initial_object}</td><td>{html.escape(target.object(s.target_object).shape)}</td>"
+        "</tr>"
+        for s in plan.steps
+    )
+    built = (
+        f'<h2>Built by the robot (cameras 0 and 1)</h2><img src="{images["built"]}">'
+        if "built" in images
+        else ""
+    )
+    notes_html = "".join(f"<li>{html.escape(n)}</li>" for n in notes)
     body = f"""<!doctype html><html><head><meta charset="utf-8"><title>scl demo</title>
-<style>body{{font-family:sans-serif;margin:2em}}img{{max-width:100%}}th{{text-align:left;
+<style>body{{font-family:sans-serif;margin:2em}}img{{max-width:100%}}th,td{{text-align:left;
 padding-right:1em}}</style></head><body>
 <h1>scl demo</h1>
 <table>{rows}</table>
-<p>Ground-truth dependencies (a rests on b): {html.escape(deps)}</p>
+<p>Ground-truth dependencies (a rests on b): {html.escape(true_deps)}</p>
+<p>Predicted from the images: {html.escape(pred_deps)}</p>
+<ul>{notes_html}</ul>
+<h2>Plan</h2><table><tr><th>step</th><th>level k</th><th>target</th><th>initial</th>
+<th>class</th></tr>{steps}</table>
 <h2>Target structure: cameras (RGB, depth, instances)</h2><img src="{images["target"]}">
 <h2>Initial layout (staging area)</h2><img src="{images["initial"]}">
-<p>Scene files: <a href="target.json">target.json</a>, <a href="initial.json">initial.json</a></p>
+{built}
+<p>Files: <a href="target.json">target.json</a>, <a href="initial.json">initial.json</a>,
+<a href="plan.json">plan.json</a>, <a href="result.json">result.json</a>,
+<a href="metrics.json">metrics.json</a></p>
 </body></html>
 """
     (out / "index.html").write_text(body, encoding="utf-8")

@@ -1,0 +1,64 @@
+"""``scl plan`` / ``scl run``: oracle and learned planners from scene files, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from scl.cli import main
+from scl.core.scene import write_scene
+from scl.planning.plan import read_plan
+from scl.scenes.generator import GeneratorConfig, StructureGenerator
+from scl.scenes.initial import generate_initial_layout
+
+
+@pytest.fixture(scope="module")
+def scene_files(tmp_path_factory):
+    root = tmp_path_factory.mktemp("run")
+    with StructureGenerator(GeneratorConfig(objects=(3, 4), levels=(2, 2))) as gen:
+        target = gen.generate(3).scene
+    initial = generate_initial_layout(target, 4)
+    write_scene(target, root / "target.json")
+    write_scene(initial, root / "initial.json")
+    return root, target, initial
+
+
+def test_oracle_plan_and_run(scene_files, capsys):
+    root, target, _ = scene_files
+    args = ["--target", str(root / "target.json"), "--initial", str(root / "initial.json")]
+    assert main(["plan", *args, "--planner", "oracle", "--out", str(root / "plan.json")]) == 0
+    plan = read_plan(root / "plan.json")
+    assert sorted(s.target_object for s in plan.steps) == sorted(target.ids)
+    assert set(plan.dependencies) == set(target.dependencies)
+    rc = main(["run", *args, "--planner", "oracle", "--out", str(root / "result.json")])
+    assert rc == 0
+    result = json.loads((root / "result.json").read_text())
+    assert result["format"] == "scl.result/1" and result["success"] is True
+    assert result["completion"] == 1.0 and len(result["objects"]) == len(target.objects)
+    assert "success True" in capsys.readouterr().out
+
+
+def test_learned_plan_from_images(scene_files):
+    root, target, _ = scene_files
+    out = root / "plan_scl.json"
+    assert main(["plan", "--target", str(root / "target.json"), "--initial",
+                 str(root / "initial.json"), "--out", str(out)]) == 0  # fmt: skip
+    plan = read_plan(out)
+    assert plan.planner == "scl" and plan.steps
+    assert {s.target_object for s in plan.steps} <= set(target.ids)
+    assert plan.timing_s["perception"] > 0
+
+
+def test_bad_inputs_are_one_line_errors(scene_files, tmp_path, capsys):
+    root, _, _ = scene_files
+    rc = main(["plan", "--target", str(tmp_path / "nope.json"), "--out", str(tmp_path / "p")])
+    assert rc == 1 and "no such scene file" in capsys.readouterr().err
+    (tmp_path / "cap").mkdir()
+    rc = main(["plan", "--target", str(tmp_path / "cap"), "--out", str(tmp_path / "p")])
+    err = capsys.readouterr().err
+    assert rc == 1 and err.count("\n") == 1
+    rc = main(["run", "--target", str(root / "target.json"), "--initial", str(tmp_path / "cap"),
+               "--planner", "oracle", "--out", str(tmp_path / "r.json")])  # fmt: skip
+    assert rc == 1 and "scene files" in capsys.readouterr().err
+    assert not (tmp_path / "p").exists() and not (tmp_path / "r.json").exists()
