@@ -31,14 +31,18 @@ from scl.planning import DependencyPredictor, plan_from_graph
 from scl.training.graph_data import load_graph_cache
 
 
-def _time(fn, repeats: int) -> tuple[float, float]:
+def _time(fn, repeats: int) -> tuple[float, float, float]:
+    """(median wall s, p95 wall s, median process CPU s) of ``fn`` after a warm-up call. On a
+    machine shared with other jobs the wall time includes waiting for a core; the CPU time is
+    what the call needs (one thread)."""
     fn()
-    ts = []
+    ts, cs = [], []
     for _ in range(repeats):
-        t = time.perf_counter()
+        c, t = time.process_time(), time.perf_counter()
         fn()
         ts.append(time.perf_counter() - t)
-    return float(np.median(ts)), float(np.percentile(ts, 95))
+        cs.append(time.process_time() - c)
+    return float(np.median(ts)), float(np.percentile(ts, 95)), float(np.median(cs))
 
 
 def main() -> None:
@@ -61,9 +65,9 @@ def main() -> None:
         def run(p=pred):
             return p.graph(p.node_features(g.centroids, g.embeddings), ids)
 
-        graph_s, graph_p95 = _time(run, args.repeats)
+        graph_s, graph_p95, graph_cpu = _time(run, args.repeats)
         graph = run()
-        plan_s, plan_p95 = _time(
+        plan_s, plan_p95, plan_cpu = _time(
             lambda gr=graph: plan_from_graph(gr, poses, poses, {i: i for i in ids}), args.repeats
         )
         report["models"][w] = {
@@ -74,10 +78,14 @@ def main() -> None:
             "planning_s_median": plan_s,
             "planning_s_p95": plan_p95,
             "total_s_median": graph_s + plan_s,
+            "graph_cpu_s_median": graph_cpu,
+            "planning_cpu_s_median": plan_cpu,
+            "total_cpu_s_median": graph_cpu + plan_cpu,
         }
         print(
             f"{w}: {g.num_nodes} objects, graph {graph_s * 1e3:.2f} ms (p95 "
-            f"{graph_p95 * 1e3:.2f}), plan {plan_s * 1e3:.3f} ms"
+            f"{graph_p95 * 1e3:.2f}), plan {plan_s * 1e3:.3f} ms; CPU: graph "
+            f"{graph_cpu * 1e3:.2f} ms, plan {plan_cpu * 1e3:.3f} ms"
         )
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
