@@ -48,6 +48,7 @@ from scl.execution.legs import (
     LegConfig,
     LegPlan,
     check_leg_paths,
+    check_trajectory,
     object_top_z,
     retreat_pose,
     solve_leg,
@@ -340,12 +341,14 @@ class Episode:
         spec = UR5eSpec(tool=cfg.tool)
         self.arms: list[UR5eArm] = []
         self.grippers: list[SuctionGripper] = []
+        self.ready_qs: list[np.ndarray] = []
         for base in cfg.bases():
+            self.ready_qs.append(ready_q(base, spec))
             arm = UR5eArm(
                 self.world.client_id,
                 base,
                 spec=spec,
-                initial_q_rad=ready_q(base, spec),
+                initial_q_rad=self.ready_qs[-1],
                 motion=cfg.motion,
             )
             self.arms.append(arm)
@@ -767,6 +770,29 @@ class Episode:
             self.active_goals[i] = []
             if oid in self.status and self.status[oid] == "active":
                 self.status[oid] = was if was != "active" else "todo"
+        if len(self.arms) > 1:
+            yield from self._go_ready(i)
+
+    def _go_ready(self, i: int) -> Generator[None, None, None]:
+        """Two arms: after a task, back to the start configuration on the arm's own side, so
+        that an idle arm never parks over the build area in the other's way (two parked arms
+        could otherwise each wait for the other until ``max_wait_s``). Skipped when the joint
+        move would touch the believed scene."""
+        arm = self.arms[i]
+        q_now = arm.joint_positions()
+        if float(np.max(np.abs(q_now - self.ready_qs[i]))) < 1e-3:
+            return
+        self._sync_scene(i)
+        home = joint_trajectory(arm, q_now, self.ready_qs[i], self.cfg.leg.joint_speed_rad_s)
+        reason = check_trajectory(
+            self.scene, i, home, self.cfg.leg.check_every_steps, self.cfg.margins
+        )
+        if reason is not None:
+            self.events.append(f"t={self._now_s():.2f}s arm {i}: stays (way home: {reason})")
+            return
+        out = yield from self._move(i, home)
+        if not out.success:
+            self.events.append(f"t={self._now_s():.2f}s arm {i}: way home: {out.reason}")
 
     def _give_up_or_retry(self, oid: int, reason: str) -> None:
         self.retries[oid] = self.retries.get(oid, 0) + 1

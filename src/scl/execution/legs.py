@@ -326,6 +326,18 @@ def _check_samples(
     return None
 
 
+def check_trajectory(
+    scene: PlanningScene,
+    arm_index: int,
+    trajectory: Trajectory,
+    every: int,
+    margins: Margins | None = None,
+) -> str | None:
+    """Collision-check every ``every``-th configuration of an empty-handed motion (and its
+    last one) against the planning scene; ``None`` when all keep the margins."""
+    return _check_samples(scene, arm_index, trajectory, every, margins=margins)
+
+
 def check_leg_paths(
     arm: UR5eArm,
     arm_index: int,
