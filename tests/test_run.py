@@ -62,3 +62,18 @@ def test_bad_inputs_are_one_line_errors(scene_files, tmp_path, capsys):
                "--planner", "oracle", "--out", str(tmp_path / "r.json")])  # fmt: skip
     assert rc == 1 and "scene files" in capsys.readouterr().err
     assert not (tmp_path / "p").exists() and not (tmp_path / "r.json").exists()
+
+
+def test_evaluate_reports_the_contract_summary(capsys):
+    rc = main(["evaluate", "--planner", "oracle", "--num-scenes", "2", "--objects", "3-4",
+               "--levels", "2", "--seed", "0", "--json"])  # fmt: skip
+    assert rc == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["format"] == "scl.evaluation/1" and s["num_scenes"] == 2
+    assert s["objects"] == [3, 4] and s["levels"] == [2, 2]
+    for key in ("success_rate", "completion_rate"):
+        assert 0.0 <= s[key] <= 1.0
+    for key in ("steps_per_object", "position_error", "orientation_error",
+                "orientation_error_sym", "planning_time_s"):  # fmt: skip
+        assert set(s[key]) == {"mean", "std"}
+    assert len(s["episodes"]) == 2

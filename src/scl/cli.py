@@ -13,6 +13,8 @@ Usage:
              --out plan.json
     scl run --target T.json [--initial I.json] [--planner scl|oracle] [--robots 1|2]
             [--closed-loop] --out result.json
+    scl evaluate --planner scl|oracle --num-scenes N [--objects 8-10] [--levels 3-3] --seed S
+                 [--robots 1|2] [--closed-loop] [--json]
     scl demo [--out scl-demo] [--seed 0] [--open-loop]
 """
 

@@ -27,11 +27,10 @@ import numpy as np
 
 from scl.core.scene import SceneSpec, write_scene
 from scl.data.seeds import scene_seed
-from scl.execution.executor import ExecutorConfig, execute_plan
-from scl.execution.perception_observer import PerceptionObserver
 from scl.execution.result import write_result
 from scl.pipeline import MethodModels, name_plan, plan_from_observations
 from scl.planning.plan import write_plan
+from scl.run import build
 from scl.scenes.generator import GeneratorConfig, StructureGenerator
 from scl.scenes.initial import generate_initial_layout
 from scl.sim.camera import DepthNoise, default_rig
@@ -123,19 +122,10 @@ def run_demo(
     write_plan(plan, out / "plan.json")
     t_plan = time.perf_counter()
 
-    planned = {s.target_object for s in plan.steps}
-    target_planned = SceneSpec(
-        tuple(o for o in target.objects if o.id in planned),
-        tuple((a, b) for a, b in target.dependencies if a in planned and b in planned),
-        target.meta,
+    done = build(
+        plan, target, initial, closed_loop=closed_loop, perception=models.perception, seed=seed
     )
-    observer = None
-    if closed_loop:
-        observer = PerceptionObserver.for_plan(
-            plan, initial, models.perception, np.random.default_rng([seed, 8])
-        )
-    config = ExecutorConfig(closed_loop=closed_loop)
-    result = execute_plan(plan, initial, target_planned, config, observer=observer)
+    result = done.result
     write_result(result, plan, out / "result.json")
     t_exec = time.perf_counter()
     achieved = {o.target_object: o.achieved_pose for o in result.objects}
@@ -145,7 +135,6 @@ def run_demo(
         _render_scene(built, (0.0, 0.0), out / "built.png")
         images["built"] = "built.png"
 
-    in_place = sum(o.in_place for o in result.objects)
     n = len(target.objects)
     metrics: dict[str, Any] = {
         "objects": n,
@@ -157,13 +146,13 @@ def run_demo(
         "plan_levels": plan.num_levels,
         "plan_steps": len(plan.steps),
         "cycle_repaired": bool(plan.extra["graph"].get("repaired", False)),
-        "success": in_place == n,
-        "completion": round(in_place / n, 4),
-        "steps_per_object": round(result.executed_actions / n, 3),
+        "success": done.success,
+        "completion": round(done.completion, 4),
+        "steps_per_object": round(done.steps_per_object, 3),
         "position_error_mean_m": _mean([o.position_error for o in result.objects], 5),
         "orientation_error_sym_mean": _mean([o.orientation_error_sym for o in result.objects], 5),
         "closed_loop": closed_loop,
-        "observations": observer.calls if observer else 0,
+        "observations": done.observations,
         "corrections": result.count("correction"),
         "execution_failure": result.failure,
         "perception_s": round(outcome.timing_s["perception"], 3),

@@ -108,6 +108,66 @@ def make_plan(
     return outcome.plan, target.scene, initial.scene, []
 
 
+@dataclass(frozen=True)
+class BuildOutcome:
+    """One execution, scored over *every* target object (planned or not)."""
+
+    result: object
+    """The executor's :class:`~scl.execution.result.EpisodeResult` (planned objects only)."""
+    in_place: int
+    num_targets: int
+    observations: int
+
+    @property
+    def completion(self) -> float:
+        return self.in_place / max(1, self.num_targets)
+
+    @property
+    def success(self) -> bool:
+        return self.in_place == self.num_targets
+
+    @property
+    def steps_per_object(self) -> float:
+        return len(self.result.actions) / max(1, self.num_targets)
+
+
+def build(
+    plan,
+    target: SceneSpec,
+    initial: SceneSpec,
+    *,
+    robots: int = 1,
+    closed_loop: bool = False,
+    perception=None,
+    seed: int = 0,
+) -> BuildOutcome:
+    """Execute ``plan`` (in the scene files' ids) with the simulated robot. Closed loop
+    re-observes through ``perception`` (:class:`~scl.perception.pipeline.PerceptionModels`;
+    the cameras, not the simulator). Target objects the plan left out count as not in place."""
+    from scl.execution.executor import ExecutorConfig, execute_plan
+
+    planned = {s.target_object for s in plan.steps}
+    evaluated = SceneSpec(
+        tuple(o for o in target.objects if o.id in planned),
+        tuple((a, b) for a, b in target.dependencies if a in planned and b in planned),
+        target.meta,
+    )
+    observer = None
+    if closed_loop:
+        from scl.execution.perception_observer import PerceptionObserver
+
+        if perception is None:
+            raise RunInputError("closed-loop execution needs the perception models")
+        observer = PerceptionObserver.for_plan(
+            plan, initial, perception, np.random.default_rng([seed, 8])
+        )
+    config = ExecutorConfig(arms=robots, closed_loop=closed_loop)
+    result = execute_plan(plan, initial, evaluated, config, observer=observer)
+    in_place = sum(o.in_place for o in result.objects)
+    calls = observer.calls if observer is not None else 0
+    return BuildOutcome(result, in_place, len(target.objects), calls)
+
+
 def cmd_plan(args: argparse.Namespace) -> int:
     from scl.planning.plan import write_plan
 
@@ -123,8 +183,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from scl.execution.executor import ExecutorConfig, execute_plan
-    from scl.execution.result import write_result
+    from scl.execution.result import result_to_dict
 
     for given in (args.target, args.initial):
         if given is not None and Path(given).is_dir():
@@ -137,38 +196,173 @@ def cmd_run(args: argparse.Namespace) -> int:
         args.target, args.initial, args.planner, args.seed, args.weights
     )
     assert target is not None and initial is not None
-    planned = {s.target_object for s in plan.steps}
-    evaluated = SceneSpec(
-        tuple(o for o in target.objects if o.id in planned),
-        tuple((a, b) for a, b in target.dependencies if a in planned and b in planned),
-        target.meta,
-    )
-    observer = None
+    perception = None
     if args.closed_loop:
-        from scl.execution.perception_observer import PerceptionObserver
         from scl.perception.pipeline import PerceptionModels
 
-        observer = PerceptionObserver.for_plan(
-            plan, initial, PerceptionModels.load(args.weights), np.random.default_rng(args.seed)
-        )
+        perception = PerceptionModels.load(args.weights)
     t1 = time.perf_counter()
-    config = ExecutorConfig(arms=args.robots, closed_loop=args.closed_loop)
-    result = execute_plan(plan, initial, evaluated, config, observer=observer)
-    in_place = sum(o.in_place for o in result.objects)
-    path = write_result(result, plan, args.out, {"planning_wall": t1 - t0})
+    outcome = build(
+        plan,
+        target,
+        initial,
+        robots=args.robots,
+        closed_loop=args.closed_loop,
+        perception=perception,
+        seed=args.seed,
+    )
+    result = outcome.result
+    doc = result_to_dict(result, plan, {"planning_wall": t1 - t0})
     # the contract's success / completion are over every target object, planned or not
-    doc = json.loads(Path(path).read_text())
-    doc["completion"] = in_place / len(target.objects)
-    doc["success"] = in_place == len(target.objects)
-    doc["steps_per_object"] = len(result.actions) / len(target.objects)
+    doc["completion"] = outcome.completion
+    doc["success"] = outcome.success
+    doc["steps_per_object"] = outcome.steps_per_object
     doc["notes"] = notes
-    Path(path).write_text(json.dumps(doc, indent=1) + "\n")
+    path = Path(args.out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n", encoding="utf-8")
+    tmp.replace(path)
     print(
         f"{path}: success {doc['success']}, completion {doc['completion']:.3f}, "
         f"{doc['steps_per_object']:.2f} steps/object, {result.sim_time_s:.1f} s simulated, "
         f"{result.wall_time_s:.1f} s wall"
         + (f", failure: {result.failure}" if result.failure else "")
     )
+    return 0
+
+
+def evaluate_planner(
+    planner: str,
+    num_scenes: int,
+    objects: tuple[int, int],
+    levels: tuple[int, int],
+    seed: int,
+    *,
+    robots: int = 1,
+    closed_loop: bool = False,
+    weights: str | Path | None = None,
+    progress: bool = True,
+) -> dict:
+    """The paper's metrics (CONTRACT.md §5b, §7) of ``planner`` over ``num_scenes`` generated
+    scene pairs: plan (from renders for ``scl``), execute with the simulated robot, score."""
+    import sys
+
+    from scl.data.seeds import scene_seed
+    from scl.execution.gt_plan import ground_truth_plan
+    from scl.execution.result import mean_std
+    from scl.pipeline import MethodModels, name_plan, plan_from_observations
+    from scl.scenes.generator import GeneratorConfig, StructureGenerator
+    from scl.scenes.initial import generate_initial_layout
+
+    if planner not in PLANNERS:
+        raise RunInputError(f"unknown planner {planner!r} (available: {', '.join(PLANNERS)})")
+    models = MethodModels.load(weights) if planner == "scl" or closed_loop else None
+    rows = []
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=num_scenes, unit="scene", desc=f"evaluate {planner}", file=sys.stderr)
+    with StructureGenerator(GeneratorConfig(objects=objects, levels=levels)) as gen:
+        for i in range(num_scenes):
+            target = gen.generate(scene_seed(seed, "test", i)).scene
+            initial = generate_initial_layout(target, scene_seed(seed, "test", i, "layout"))
+            if planner == "scl":
+                assert models is not None
+                obs_t = render_scene(target, scene_seed(seed, "test", i, "noise-target"))
+                obs_i = render_scene(initial, scene_seed(seed, "test", i, "noise-initial"))
+                t0 = time.perf_counter()
+                outcome = plan_from_observations(obs_t, obs_i, models)
+                plan, _ = name_plan(outcome, target, initial)
+                planning_s = time.perf_counter() - t0
+            else:
+                t0 = time.perf_counter()
+                plan = ground_truth_plan(target, initial)
+                planning_s = time.perf_counter() - t0
+            done = build(
+                plan,
+                target,
+                initial,
+                robots=robots,
+                closed_loop=closed_loop,
+                perception=models.perception if models else None,
+                seed=scene_seed(seed, "test", i, "observer"),
+            )
+            objs = done.result.objects
+            rows.append(
+                {
+                    "index": i,
+                    "objects": len(target.objects),
+                    "planned": len(plan.steps),
+                    "success": done.success,
+                    "completion": done.completion,
+                    "steps_per_object": done.steps_per_object,
+                    "position_error": [o.position_error for o in objs],
+                    "orientation_error": [o.orientation_error for o in objs],
+                    "orientation_error_sym": [o.orientation_error_sym for o in objs],
+                    "planning_s": planning_s,
+                    "sim_time_s": done.result.sim_time_s,
+                    "wall_time_s": done.result.wall_time_s,
+                    "failure": done.result.failure,
+                }
+            )
+            if bar is not None:
+                bar.update(1)
+    if bar is not None:
+        bar.close()
+
+    def flat(key: str) -> list[float]:
+        return [v for r in rows for v in r[key]]
+
+    return {
+        "format": "scl.evaluation/1",
+        "planner": planner,
+        "num_scenes": num_scenes,
+        "objects": list(objects),
+        "levels": list(levels),
+        "seed": seed,
+        "robots": robots,
+        "closed_loop": closed_loop,
+        "success_rate": float(np.mean([r["success"] for r in rows])),
+        "completion_rate": float(np.mean([r["completion"] for r in rows])),
+        "steps_per_object": mean_std([r["steps_per_object"] for r in rows]),
+        "position_error": mean_std(flat("position_error")),
+        "orientation_error": mean_std(flat("orientation_error")),
+        "orientation_error_sym": mean_std(flat("orientation_error_sym")),
+        "planning_time_s": mean_std([r["planning_s"] for r in rows]),
+        "sim_time_s": mean_std([r["sim_time_s"] for r in rows]),
+        "wall_time_s": mean_std([r["wall_time_s"] for r in rows]),
+        "episodes": [{k: v for k, v in r.items() if not isinstance(v, list)} for r in rows],
+    }
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    summary = evaluate_planner(
+        args.planner,
+        args.num_scenes,
+        args.objects,
+        args.levels,
+        args.seed,
+        robots=args.robots,
+        closed_loop=args.closed_loop,
+        weights=args.weights,
+        progress=not args.json,
+    )
+    text = json.dumps(summary, indent=1, allow_nan=False)
+    if args.out:
+        Path(args.out).write_text(text + "\n", encoding="utf-8")
+    if args.json:
+        print(text)
+    else:
+        print(
+            f"{summary['planner']}: {summary['num_scenes']} scenes, success "
+            f"{summary['success_rate']:.3f}, completion {summary['completion_rate']:.4f}, "
+            f"steps/object {summary['steps_per_object']['mean']:.3f}, position error "
+            f"{1000 * summary['position_error']['mean']:.2f} mm, sym. orientation error "
+            f"{summary['orientation_error_sym']['mean']:.4f}, planning "
+            f"{summary['planning_time_s']['mean']:.2f} s"
+        )
     return 0
 
 
@@ -195,3 +389,18 @@ def add_run_parsers(sub) -> None:
                 help="re-observe with the cameras after every place and correct",
             )
         p.set_defaults(func=cmd_plan if name == "plan" else cmd_run)
+
+    from scl.cli import parse_range, positive_int
+
+    e = sub.add_parser("evaluate", help="the paper's metrics of a planner over generated scenes")
+    e.add_argument("--planner", choices=PLANNERS, default="scl")
+    e.add_argument("--num-scenes", type=positive_int, required=True)
+    e.add_argument("--objects", type=parse_range, default=(8, 10), help="A-B objects per scene")
+    e.add_argument("--levels", type=parse_range, default=(3, 3), help="A-B levels per scene")
+    e.add_argument("--seed", type=int, required=True)
+    e.add_argument("--robots", type=int, choices=(1, 2), default=1)
+    e.add_argument("--closed-loop", action="store_true", help="re-observe with the cameras")
+    e.add_argument("--weights", help="folder with the weights (default: shipped)")
+    e.add_argument("--out", help="also write the summary JSON here")
+    e.add_argument("--json", action="store_true", help="print only the summary JSON")
+    e.set_defaults(func=cmd_evaluate)

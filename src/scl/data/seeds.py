@@ -10,7 +10,15 @@ from __future__ import annotations
 import numpy as np
 
 SPLITS: dict[str, int] = {"train": 0, "val": 1, "test": 2}
-PURPOSES: dict[str, int] = {"structure": 0, "layout": 1, "noise": 2}
+PURPOSES: dict[str, int] = {
+    "structure": 0,
+    "layout": 1,
+    "noise": 2,
+    "noise-target": 3,
+    "noise-initial": 4,
+    "observer": 5,
+}
+"""Purposes of a scene's seeds; new ones are appended, so existing seeds never change."""
 
 
 def scene_seed(base_seed: int, split: str, index: int, purpose: str = "structure") -> int:
