@@ -21,24 +21,12 @@ import time
 import warnings
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from scl.data.storage import DatasetPaths, read_record
+from scl.perception.evaluate import EVAL_NOISE_SEED, quantiles
 from scl.perception.pipeline import PerceptionModels, perceive_detailed
 from scl.training.data import noise_rng, noisy_observation
-from scl.training.dependency_cli import EVAL_NOISE_SEED
-
-
-def _stats(values: list[float]) -> dict[str, float]:
-    a = np.asarray(values)
-    return {
-        "n": len(a),
-        "mean": float(a.mean()),
-        "median": float(np.median(a)),
-        "p95": float(np.percentile(a, 95)),
-        "max": float(a.max()),
-    }
 
 
 def main() -> None:
@@ -80,11 +68,11 @@ def main() -> None:
         "observations": len(rows),
         "threads": 1,
         "cold_start": cold,
-        "cpu_s": _stats([r["cpu_s"] for r in rows]),
-        "wall_s": _stats([r["wall_s"] for r in rows]),
-        "target_cpu_s": _stats([r["cpu_s"] for r in rows if r["which"] == "target"]),
+        "cpu_s": quantiles([r["cpu_s"] for r in rows]),
+        "wall_s": quantiles([r["wall_s"] for r in rows]),
+        "target_cpu_s": quantiles([r["cpu_s"] for r in rows if r["which"] == "target"]),
         "stages_wall_s": {
-            k: _stats([r["stages_wall_s"][k] for r in rows]) for k in rows[0]["stages_wall_s"]
+            k: quantiles([r["stages_wall_s"][k] for r in rows]) for k in rows[0]["stages_wall_s"]
         },
         "rows": rows,
     }

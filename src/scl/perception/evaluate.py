@@ -56,7 +56,8 @@ EVAL_NOISE_SEED = 7_000_001
 """Noise stream of evaluation (training caches use small seeds)."""
 
 
-def _quantiles(values: list[float]) -> dict[str, float]:
+def quantiles(values: list[float]) -> dict[str, float]:
+    """Count, mean, median, 95th percentile and maximum of ``values`` (``{"n": 0}`` if empty)."""
     if not values:
         return {"n": 0}
     a = np.asarray(values, dtype=np.float64)
@@ -347,16 +348,16 @@ def evaluate_perception(
         "by_observation": {k: _kind_summary(v) for k, v in by_kind.items()},
         "classifier_only_accuracy": acc["classifier_only_correct"] / max(acc["class_total"], 1),
         "confusion": {"classes": names, "rows_true_cols_pred": acc["confusion"].tolist()},
-        "position_error_m": _quantiles(acc["position_error_m"]),
-        "orientation_error_sym": _quantiles(acc["orientation_error_sym"]),
-        "position_error_m_correct_class": _quantiles(acc["position_error_m_correct_class"]),
-        "orientation_error_sym_correct_class": _quantiles(
+        "position_error_m": quantiles(acc["position_error_m"]),
+        "orientation_error_sym": quantiles(acc["orientation_error_sym"]),
+        "position_error_m_correct_class": quantiles(acc["position_error_m_correct_class"]),
+        "orientation_error_sym_correct_class": quantiles(
             acc["orientation_error_sym_correct_class"]
         ),
         "per_class": {
             s: {
-                "position_error_m": _quantiles(acc["per_class_pos"][s]),
-                "orientation_error_sym": _quantiles(acc["per_class_ori"][s]),
+                "position_error_m": quantiles(acc["per_class_pos"][s]),
+                "orientation_error_sym": quantiles(acc["per_class_ori"][s]),
             }
             for s in names
             if acc["per_class_pos"][s]
@@ -369,11 +370,11 @@ def evaluate_perception(
             / max(acc["corr_total"], 1),
             "agrees_with_generator_pairing": acc["corr_generator_agree"]
             / max(acc["corr_total"], 1),
-            "true_rotation_rad": _quantiles(acc["corr_true_rotation_rad"]),
+            "true_rotation_rad": quantiles(acc["corr_true_rotation_rad"]),
             "tolerance_rad": CORRESPONDENCE_TOLERANCE_RAD,
             "failures": acc["corr_failures"],
         },
-        "seconds_per_observation": {k: _quantiles(v) for k, v in acc["seconds"].items()},
+        "seconds_per_observation": {k: quantiles(v) for k, v in acc["seconds"].items()},
         "wall_s": time.perf_counter() - t_start,
     }
 
