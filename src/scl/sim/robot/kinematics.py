@@ -23,7 +23,7 @@ import math
 from collections.abc import Callable
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from scl.sim.robot.ur5e_model import (
     UR5E_SPEC,
@@ -148,6 +148,22 @@ def nearest_within_limits(
     return np.clip(out, spec.lower_array, spec.upper_array)
 
 
+def _nearest_within_limits_all(
+    q_rad: FloatArray, seed: FloatArray, spec: UR5eSpec
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """:func:`nearest_within_limits` for the rows of ``q_rad`` (K, 6) at once, elementwise the
+    same arithmetic: the shifted rows and which rows have an equivalent within the limits."""
+    base = seed + np.remainder(q_rad - seed + math.pi, _TWO_PI) - math.pi  # (K, 6)
+    shifted = base[:, None, :] + _TWO_PI * np.arange(-2.0, 3.0)[None, :, None]  # (K, 5, 6)
+    lower, upper = spec.lower_array - 1e-12, spec.upper_array + 1e-12
+    inside = (shifted >= lower) & (shifted <= upper)
+    valid = inside.any(axis=1).all(axis=1)
+    cost = np.where(inside, np.abs(shifted - seed), np.inf)
+    pick = np.argmin(cost, axis=1)  # (K, 6)
+    out = np.take_along_axis(shifted, pick[:, None, :], axis=1)[:, 0, :]
+    return np.clip(out, spec.lower_array, spec.upper_array), valid
+
+
 def _rigid_inverse(T: FloatArray) -> FloatArray:
     out = np.eye(4)
     out[:3, :3] = T[:3, :3].T
@@ -172,11 +188,15 @@ def solve_ik_analytic(
     seed = np.asarray(seed_q_rad, dtype=np.float64).reshape(6)
     weights = np.asarray(joint_weights, dtype=np.float64)
     T = np.asarray(T_base_flange, dtype=np.float64)
-    ranked: list[tuple[float, FloatArray]] = []
-    for candidate in ik_candidates(T, spec, theta6_when_singular_rad=float(seed[5])):
-        q = nearest_within_limits(candidate, seed, spec)
-        if q is not None:
-            ranked.append((float(np.sum(weights * (q - seed) ** 2)), q))
+    candidates = ik_candidates(T, spec, theta6_when_singular_rad=float(seed[5]))
+    if not candidates:
+        return None
+    shifted, valid = _nearest_within_limits_all(np.stack(candidates), seed, spec)
+    ranked: list[tuple[float, FloatArray]] = [
+        (float(np.sum(weights * (q - seed) ** 2)), q)
+        for q, ok in zip(shifted, valid, strict=True)
+        if ok
+    ]
     ranked.sort(key=lambda item: item[0])
     for _, q in ranked:
         dp, dr = pose_error(forward_kinematics(q, spec), T)
