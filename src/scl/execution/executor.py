@@ -384,6 +384,7 @@ class Episode:
         self.status: dict[int, str] = {oid: "todo" for oid in self.goal}
         self.kind: dict[int, str] = {oid: "place" for oid in self.goal}
         self.retries: dict[int, int] = {oid: 0 for oid in self.goal}
+        self.clear_requests: dict[int, int] = {oid: 0 for oid in self.goal}
         self.active: dict[int, int | None] = {i: None for i in range(len(self.arms))}
         self.active_goals: dict[int, list[Pose]] = {i: [] for i in range(len(self.arms))}
         self.wait_s = {i: 0.0 for i in range(len(self.arms))}
@@ -662,6 +663,16 @@ class Episode:
                 ]
                 blockers = [b for b in self._sitting_on(oid) + intruders if b not in busy]
                 if blockers:
+                    # Planning takes no simulated time: without this bound a blocker that
+                    # cannot be moved would be tried again and again until the wall budget.
+                    self.clear_requests[oid] += 1
+                    if self.clear_requests[oid] > self.cfg.max_corrections_per_object + 1:
+                        self.status[oid] = "failed"
+                        self.events.append(
+                            f"t={self._now_s():.2f}s object {oid}: gave up, {blockers} could "
+                            "not be moved out of the way"
+                        )
+                        continue
                     self.events.append(
                         f"t={self._now_s():.2f}s object {oid}: first move {blockers} out of the way"
                     )
