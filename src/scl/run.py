@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -140,6 +140,7 @@ def build(
     closed_loop: bool = False,
     perception=None,
     seed: int = 0,
+    wall_budget_s: float | None = None,
 ) -> BuildOutcome:
     """Execute ``plan`` (in the scene files' ids) with the simulated robot. Closed loop
     re-observes through ``perception`` (:class:`~scl.perception.pipeline.PerceptionModels`;
@@ -162,6 +163,8 @@ def build(
             plan, initial, perception, np.random.default_rng([seed, 8])
         )
     config = ExecutorConfig(arms=robots, closed_loop=closed_loop)
+    if wall_budget_s is not None:
+        config = replace(config, wall_budget_s=wall_budget_s)
     result = execute_plan(plan, initial, evaluated, config, observer=observer)
     in_place = sum(o.in_place for o in result.objects)
     calls = observer.calls if observer is not None else 0
@@ -243,6 +246,7 @@ def evaluate_planner(
     closed_loop: bool = False,
     weights: str | Path | None = None,
     progress: bool = True,
+    wall_budget_s: float | None = None,
 ) -> dict:
     """The paper's metrics (CONTRACT.md §5b, §7) of ``planner`` over ``num_scenes`` generated
     scene pairs: plan (from renders for ``scl``), execute with the simulated robot, score."""
@@ -288,6 +292,7 @@ def evaluate_planner(
                 closed_loop=closed_loop,
                 perception=models.perception if models else None,
                 seed=scene_seed(seed, "test", i, "observer"),
+                wall_budget_s=wall_budget_s,
             )
             objs = done.result.objects
             rows.append(
@@ -348,6 +353,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         closed_loop=args.closed_loop,
         weights=args.weights,
         progress=not args.json,
+        wall_budget_s=args.wall_budget,
     )
     text = json.dumps(summary, indent=1, allow_nan=False)
     if args.out:
@@ -401,6 +407,9 @@ def add_run_parsers(sub) -> None:
     e.add_argument("--robots", type=int, choices=(1, 2), default=1)
     e.add_argument("--closed-loop", action="store_true", help="re-observe with the cameras")
     e.add_argument("--weights", help="folder with the weights (default: shipped)")
+    e.add_argument(
+        "--wall-budget", type=float, default=None, help="wall seconds per episode (default 1800)"
+    )
     e.add_argument("--out", help="also write the summary JSON here")
     e.add_argument("--json", action="store_true", help="print only the summary JSON")
     e.set_defaults(func=cmd_evaluate)
