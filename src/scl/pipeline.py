@@ -19,10 +19,17 @@ from pathlib import Path
 
 import torch
 
+from scl.core.geometry import Pose
 from scl.core.observation import Observation
 from scl.core.scene import SceneSpec
+from scl.objects.catalog import get_class
 from scl.perception.association import Detection, KnownObject, associate
-from scl.perception.correspondence import Matching, PosedObject, match_objects
+from scl.perception.correspondence import (
+    Matching,
+    PosedObject,
+    match_objects,
+    resting_representative,
+)
 from scl.perception.errors import PerceptionError
 from scl.perception.pipeline import (
     DetectedObject,
@@ -72,6 +79,14 @@ def _perceive(obs: Observation, models: PerceptionModels, config: PerceptionConf
         return perceive_detailed(obs, models, config).objects
 
 
+def _resting_form(d: DetectedObject) -> Pose:
+    """The detection's pose, labelled as a yaw of a catalogued resting orientation."""
+    shape = get_class(d.class_index).name
+    return Pose.from_arrays(
+        d.pose.position_array, resting_representative(shape, d.pose.orientation_array)
+    )
+
+
 def plan_from_observations(
     target_observation: Observation,
     initial_observation: Observation,
@@ -94,11 +109,10 @@ def plan_from_observations(
     x = models.predictor.node_features(centroids, embeddings)
     graph = models.predictor.graph(x, list(range(len(targets))), repair)
     t3 = time.perf_counter()
-    place = {c.target_index: c.place_pose for c in matching.pairs}
     plan = plan_from_graph(
         graph,
-        {k: place.get(k, d.pose) for k, d in enumerate(targets)},
-        {k: d.pose for k, d in enumerate(initials)},
+        {k: _resting_form(d) for k, d in enumerate(targets)},
+        {k: _resting_form(d) for k, d in enumerate(initials)},
         matching.initial_for_target(),
         planner="scl",
         skip_unmatched=True,

@@ -148,10 +148,10 @@ def build(
     from scl.execution.executor import ExecutorConfig, execute_plan
 
     planned = {s.target_object for s in plan.steps}
+    # Scored against the true poses of the planned objects; the executor's order constraints
+    # are the plan's own dependencies (the true ones stay out of its decisions).
     evaluated = SceneSpec(
-        tuple(o for o in target.objects if o.id in planned),
-        tuple((a, b) for a, b in target.dependencies if a in planned and b in planned),
-        target.meta,
+        tuple(o for o in target.objects if o.id in planned), tuple(plan.dependencies), target.meta
     )
     observer = None
     if closed_loop:

@@ -77,3 +77,25 @@ def test_place_pose_turns_as_little_as_possible():
     q_init = initial[0].pose.orientation_array
     assert abs(abs(q_place @ q_init) - np.cos(0.05)) < 1e-6  # only the 0.1 rad difference
     assert np.allclose(p.place_pose.position_array, 0.0 + np.array([0, 0, 0.03]))
+
+
+def test_resting_representative_is_a_yaw_of_a_resting_orientation():
+    from scl.core.geometry import quat_conjugate, quat_from_axis_angle, quat_to_matrix
+    from scl.objects.catalog import get_class
+    from scl.objects.symmetry import SYMMETRIES, symmetric_orientation_error
+    from scl.perception.correspondence import resting_representative
+
+    rng = np.random.default_rng(0)
+    for shape in ("cube", "cuboid", "ccuboid", "roof", "tcuboid"):
+        cls = get_class(shape)
+        group = SYMMETRIES[shape]
+        for rest in cls.resting:
+            q_true = quat_multiply(quat_from_axis_angle([0, 0, 1], rng.uniform(-3, 3)), rest.q_rest)
+            member = group.quaternions[rng.integers(len(group.quaternions))]
+            q = resting_representative(shape, quat_multiply(q_true, member))
+            assert symmetric_orientation_error(shape, q, q_true) < 1e-6
+            tilts = [
+                quat_to_matrix(quat_multiply(q, quat_conjugate(r.q_rest)))[2, 2]
+                for r in cls.resting
+            ]
+            assert max(tilts) > 1 - 1e-6  # a pure yaw of one resting orientation

@@ -25,9 +25,13 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
-from scl.core.geometry import Pose
+from scl.core.geometry import Pose, quat_conjugate, quat_multiply, quat_to_matrix
 from scl.objects.catalog import get_class
-from scl.objects.symmetry import canonicalize_orientation, symmetric_orientation_error
+from scl.objects.symmetry import (
+    SYMMETRIES,
+    canonicalize_orientation,
+    symmetric_orientation_error,
+)
 
 POSITION_WEIGHT_RAD_PER_M = 0.05
 """Default tie-break weight: 20 cm of extra travel cost as much as 0.01 rad (0.6°) of turning."""
@@ -70,6 +74,27 @@ class Matching:
 
     def initial_for_target(self) -> dict[int, int]:
         return {c.target_index: c.initial_index for c in self.pairs}
+
+
+def resting_representative(shape: str, q: NDArray[np.float64] | Sequence[float]) -> np.ndarray:
+    """The member of ``q``'s symmetry class that is closest to a pure yaw of one of the class's
+    catalogued resting orientations — the form the generator writes poses in and the executor's
+    grasp planning was built on (physically the same pose; only the object-frame label
+    changes). The cylinder, whose group is continuous, is returned as it is."""
+    q = np.asarray(q, dtype=np.float64)
+    group = SYMMETRIES[shape]
+    if group.continuous_z:
+        return q
+    candidates = quat_multiply(q[None, :], group.quaternions)
+    best, best_tilt = q, math.inf
+    for rest in get_class(shape).resting:
+        q_rest_conj = quat_conjugate(rest.q_rest)
+        for c in candidates:
+            cos_tilt = quat_to_matrix(quat_multiply(c, q_rest_conj))[2, 2]
+            tilt = math.acos(min(1.0, max(-1.0, float(cos_tilt))))
+            if tilt < best_tilt - 1e-9:
+                best, best_tilt = c, tilt
+    return best if best[3] >= 0 else -best
 
 
 def rotation_between(shape: str, q_from, q_to) -> tuple[float, float]:
