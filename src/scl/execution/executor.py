@@ -174,6 +174,8 @@ class ExecutorConfig:
     rest_speed_m_s: float = 2e-3
     arm_clearance_m: float = 0.03
     reservation_every_steps: int = 6
+    task_spacing_m: float = 0.15
+    """Two arms: picks and places of concurrent tasks keep this far apart (horizontally)."""
     max_wait_s: float = 40.0
     regrasp_area_xy: tuple[tuple[float, float], tuple[float, float]] = (
         (-0.21, 0.21),
@@ -679,6 +681,8 @@ class Episode:
                     self.pending_clear.extend(b for b in blockers if b not in self.pending_clear)
                     return self._clear_task(self.pending_clear.pop(0))
             ready.append(step)
+        if len(self.arms) > 1:
+            ready = [s for s in ready if self._apart_from_other_arms(arm_index, s)]
         if not ready:
             return None
         if len(self.arms) > 1:
@@ -687,6 +691,28 @@ class Episode:
         step = ready[0]
         oid = step.initial_object
         return _Task(oid, self.kind[oid], step.place_pose, False, self.supports.get(oid, ()))
+
+    def _apart_from_other_arms(self, arm_index: int, step) -> bool:
+        """Two arms: a step may start only when its pick and place lie ``task_spacing_m``
+        (horizontally) from where the other arm picks and places now; two arms working side by
+        side, each parked in the other's way, could otherwise wait for each other until
+        ``max_wait_s``."""
+        mine = [
+            self.belief[step.initial_object].position_array[:2],
+            step.place_pose.position_array[:2],
+        ]
+        for j, other in self.active.items():
+            if j == arm_index or other is None:
+                continue
+            theirs = [self.belief[other].position_array[:2]]
+            theirs += [g.position_array[:2] for g in self.active_goals[j]]
+            if other in self.goal:
+                theirs.append(self.goal[other].position_array[:2])
+            for a in mine:
+                for b in theirs:
+                    if float(np.linalg.norm(a - b)) < self.cfg.task_spacing_m:
+                        return False
+        return True
 
     def _clear_task(self, oid: int) -> _Task:
         """Move ``oid`` off what it stands on, to the table, keeping its orientation."""
