@@ -10,6 +10,8 @@ and updates a track of every object it was told about.
   rendering its model at the measured joint angles into each camera (a URDF self-filter); here
   the simulator renders exactly that model, so the pixels of every body that is neither a block
   nor the table get no depth reading. Block pixels the arm hides stay hidden.
+- **Pose labels.** Poses are written as a yaw of a catalogued resting orientation (the
+  symmetry member the executor's grasp planning expects, as in the plans).
 - **Tracking.** The executor reports every release (:meth:`PerceptionObserver.expect`, the
   motion model), so a moved block is looked for where it was put. Detections are named after
   tracked objects by :func:`associate` (same class, one-to-one, nearest within ``gate_m``);
@@ -36,7 +38,9 @@ from scl.core.geometry import Pose
 from scl.core.observation import BACKGROUND_ID, Observation
 from scl.core.scene import SceneSpec
 from scl.execution.observer import Sighting
+from scl.objects.catalog import get_class
 from scl.perception.association import Detection, KnownObject, associate
+from scl.perception.correspondence import resting_representative
 from scl.perception.pipeline import PerceptionConfig, PerceptionModels, perceive
 from scl.planning.plan import Plan
 from scl.sim.camera import RIG_RESOLUTION_PX, DepthNoise, default_rig, render_observation
@@ -154,7 +158,9 @@ class PerceptionObserver:
                 objects = perceive(obs, self.models, self.perception)
             for d in objects:
                 if np.hypot(*(d.pose.position_array[:2] - np.asarray(center))) <= cfg.roi_radius_m:
-                    dets.append(Detection(len(dets), d.class_index, d.pose))
+                    q = resting_representative(get_class(d.class_index).name, d.pose.orientation)
+                    pose = Pose.from_arrays(d.pose.position_array, q)
+                    dets.append(Detection(len(dets), d.class_index, pose))
         return dets, last
 
     def expect(self, object_id: int, pose: Pose) -> None:
