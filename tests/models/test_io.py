@@ -97,3 +97,17 @@ def test_rejects_unknown_class_and_fields(tmp_path):
         save_model(torch.nn.Linear(2, 2), tmp_path / "lin.safetensors")
     cfg = PointNet2ClassifierConfig.light()
     assert config_from_dict(PointNet2ClassifierConfig, config_to_dict(cfg)) == cfg
+
+
+def test_portable_path_hides_this_machines_layout(tmp_path, monkeypatch):
+    from pathlib import Path
+
+    import scl.models.io as io_module
+    from scl.models.io import portable_path
+
+    shipped = Path(io_module.__file__).resolve().parents[1] / "weights" / "classifier.safetensors"
+    assert portable_path(shipped) == "scl/weights/classifier.safetensors"
+    monkeypatch.chdir(tmp_path)
+    assert portable_path(tmp_path / "runs" / "m.safetensors") == "runs/m.safetensors"
+    assert portable_path("/elsewhere/m.safetensors") == "/elsewhere/m.safetensors"
+    assert portable_path(None) is None

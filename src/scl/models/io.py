@@ -59,6 +59,20 @@ MODEL_REGISTRY: dict[str, tuple[type[nn.Module], type]] = {
 }
 
 
+def portable_path(path: str | Path | None) -> str | None:
+    """How to record a weights path in results and sidecars without this machine's layout:
+    ``scl/weights/<name>`` for the weights shipped in the package, a path relative to the
+    working directory for files below it, the path as given otherwise."""
+    if path is None:
+        return None
+    p = Path(path).resolve()
+    shipped = (Path(__file__).resolve().parents[1] / "weights").resolve()
+    for base, prefix in ((shipped, Path("scl/weights")), (Path.cwd().resolve(), Path())):
+        if p.is_relative_to(base):
+            return str(prefix / p.relative_to(base))
+    return str(path)
+
+
 def sidecar_path(path: str | Path) -> Path:
     """The JSON sidecar next to a weights file (``x.safetensors`` -> ``x.json``)."""
     return Path(path).with_suffix(".json")

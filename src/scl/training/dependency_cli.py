@@ -238,6 +238,7 @@ def add_evaluate_graph_parser(sub) -> None:
 
 
 def run_evaluate_graph(args: argparse.Namespace) -> int:
+    from scl.models.io import portable_path
     from scl.planning.planner import DependencyPredictor
     from scl.training.dependency import predict_probabilities
     from scl.training.graph_metrics import evaluate_graphs
@@ -252,7 +253,7 @@ def run_evaluate_graph(args: argparse.Namespace) -> int:
     progress = not (args.quiet or args.json)
     report: dict[str, Any] = {
         "format": "scl.graph-evaluation/1",
-        "weights": weights,
+        "weights": portable_path(weights),
         "threshold": threshold,
         "features": source.describe(),
         "noise_seed": args.noise_seed,

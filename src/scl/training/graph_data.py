@@ -48,6 +48,7 @@ from torch_geometric.data import Batch, Data
 
 from scl.core.errors import DatasetError
 from scl.models.dependency import all_ordered_pairs, complete_graph_edges
+from scl.models.io import portable_path
 from scl.models.posenc import PositionalEncoder
 from scl.planning.features import mesh_surface_centroid, object_centroid
 
@@ -185,6 +186,7 @@ class GroundTruthFeatures:
         return {
             "kind": "ground-truth",
             **asdict(self),
+            "classifier": portable_path(self.classifier),
             "classifier_sha256": _weights_digest(self.classifier),
         }
 
@@ -249,6 +251,8 @@ class PerceivedFeatures:
         return {
             "kind": "perceived",
             **asdict(self),
+            "classifier": portable_path(self.classifier),
+            "segmenter": portable_path(self.segmenter),
             "classifier_sha256": _weights_digest(self.classifier),
             "segmenter_sha256": _weights_digest(self.segmenter),
         }
