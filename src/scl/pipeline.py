@@ -14,21 +14,19 @@ from __future__ import annotations
 import time
 import warnings
 from dataclasses import dataclass, field, replace
-from importlib import resources
 from pathlib import Path
 
 import torch
 
-from scl.core.geometry import Pose
 from scl.core.observation import Observation
 from scl.core.scene import SceneSpec
-from scl.objects.catalog import get_class
+from scl.models.io import shipped_weights_dir
 from scl.perception.association import Detection, KnownObject, associate
 from scl.perception.correspondence import (
     Matching,
     PosedObject,
     match_objects,
-    resting_representative,
+    resting_pose,
 )
 from scl.perception.errors import PerceptionError
 from scl.perception.pipeline import (
@@ -55,7 +53,7 @@ class MethodModels:
     def load(folder: str | Path | None = None, device: str | torch.device = "cpu") -> MethodModels:
         """The shipped weights (``scl/weights/``), or those of ``folder``."""
         perception = PerceptionModels.load(folder, device)
-        base = Path(str(resources.files("scl") / "weights")) if folder is None else Path(folder)
+        base = shipped_weights_dir() if folder is None else Path(folder)
         path = base / DEPENDENCY_FILE
         if not path.exists():
             raise PerceptionError(f"{path}: missing model weights")
@@ -77,14 +75,6 @@ def _perceive(obs: Observation, models: PerceptionModels, config: PerceptionConf
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
         return perceive_detailed(obs, models, config).objects
-
-
-def _resting_form(d: DetectedObject) -> Pose:
-    """The detection's pose, labelled as a yaw of a catalogued resting orientation."""
-    shape = get_class(d.class_index).name
-    return Pose.from_arrays(
-        d.pose.position_array, resting_representative(shape, d.pose.orientation_array)
-    )
 
 
 def plan_from_observations(
@@ -111,8 +101,8 @@ def plan_from_observations(
     t3 = time.perf_counter()
     plan = plan_from_graph(
         graph,
-        {k: _resting_form(d) for k, d in enumerate(targets)},
-        {k: _resting_form(d) for k, d in enumerate(initials)},
+        {k: resting_pose(d.class_index, d.pose) for k, d in enumerate(targets)},
+        {k: resting_pose(d.class_index, d.pose) for k, d in enumerate(initials)},
         matching.initial_for_target(),
         planner="scl",
         skip_unmatched=True,

@@ -186,7 +186,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from scl.execution.result import result_to_dict
+    from scl.execution.result import write_result
 
     for given in (args.target, args.initial):
         if given is not None and Path(given).is_dir():
@@ -215,20 +215,17 @@ def cmd_run(args: argparse.Namespace) -> int:
         seed=args.seed,
     )
     result = outcome.result
-    doc = result_to_dict(result, plan, {"planning_wall": t1 - t0})
     # the contract's success / completion are over every target object, planned or not
-    doc["completion"] = outcome.completion
-    doc["success"] = outcome.success
-    doc["steps_per_object"] = outcome.steps_per_object
-    doc["notes"] = notes
-    path = Path(args.out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n", encoding="utf-8")
-    tmp.replace(path)
+    scored = {
+        "completion": outcome.completion,
+        "success": outcome.success,
+        "steps_per_object": outcome.steps_per_object,
+        "notes": notes,
+    }
+    path = write_result(result, plan, args.out, {"planning_wall": t1 - t0}, scored)
     print(
-        f"{path}: success {doc['success']}, completion {doc['completion']:.3f}, "
-        f"{doc['steps_per_object']:.2f} steps/object, {result.sim_time_s:.1f} s simulated, "
+        f"{path}: success {outcome.success}, completion {outcome.completion:.3f}, "
+        f"{outcome.steps_per_object:.2f} steps/object, {result.sim_time_s:.1f} s simulated, "
         f"{result.wall_time_s:.1f} s wall"
         + (f", failure: {result.failure}" if result.failure else "")
     )

@@ -843,21 +843,26 @@ class Episode:
     def _do_task_inner(self, i: int, task: _Task) -> Generator[None, None, None]:
         arm = self.arms[i]
         oid = task.object_id
-        poses, shapes = self._sync_scene(i)
         goal = task.goal if task.kind == "clear" else self._noisy(task.goal)
         finder = self.finders[i]
-        route = finder.find(
-            arm.joint_positions(),
-            oid,
-            self.shapes[oid],
-            self.belief[oid],
-            self._on_table(oid),
-            goal,
-            task.supports,
-            poses,
-            shapes,
-            goal_on_table=task.goal_on_table,
-        )
+
+        def find_route():
+            """A route for the task from the arm's joints and the current beliefs."""
+            poses, shapes = self._sync_scene(i)
+            return finder.find(
+                arm.joint_positions(),
+                oid,
+                self.shapes[oid],
+                self.belief[oid],
+                self._on_table(oid),
+                goal,
+                task.supports,
+                poses,
+                shapes,
+                goal_on_table=task.goal_on_table,
+            )
+
+        route = find_route()
         if isinstance(route, str):
             if task.kind == "clear":
                 self.events.append(f"object {oid}: cannot clear it: {route}")
@@ -876,21 +881,10 @@ class Episode:
                 if len(self.actions) >= self.max_actions:
                     self._give_up_or_retry(oid, f"action cap {self.max_actions} reached")
                     return
-                poses, shapes = self._sync_scene(i)
+                self._sync_scene(i)
                 again = self._replan_leg(i, plan)
                 if isinstance(again, str):
-                    route2 = finder.find(
-                        arm.joint_positions(),
-                        oid,
-                        self.shapes[oid],
-                        self.belief[oid],
-                        self._on_table(oid),
-                        goal,
-                        task.supports,
-                        poses,
-                        shapes,
-                        goal_on_table=task.goal_on_table,
-                    )
+                    route2 = find_route()
                     if isinstance(route2, str):
                         self._give_up_or_retry(oid, f"re-grasp re-plan failed: {route2}")
                         return

@@ -38,9 +38,8 @@ from scl.core.geometry import Pose
 from scl.core.observation import BACKGROUND_ID, Observation
 from scl.core.scene import SceneSpec
 from scl.execution.observer import Sighting
-from scl.objects.catalog import get_class
 from scl.perception.association import Detection, KnownObject, associate
-from scl.perception.correspondence import resting_representative
+from scl.perception.correspondence import resting_pose
 from scl.perception.pipeline import PerceptionConfig, PerceptionModels, perceive
 from scl.planning.plan import Plan
 from scl.sim.camera import RIG_RESOLUTION_PX, DepthNoise, default_rig, render_observation
@@ -158,8 +157,7 @@ class PerceptionObserver:
                 objects = perceive(obs, self.models, self.perception)
             for d in objects:
                 if np.hypot(*(d.pose.position_array[:2] - np.asarray(center))) <= cfg.roi_radius_m:
-                    q = resting_representative(get_class(d.class_index).name, d.pose.orientation)
-                    pose = Pose.from_arrays(d.pose.position_array, q)
+                    pose = resting_pose(d.class_index, d.pose)
                     dets.append(Detection(len(dets), d.class_index, pose))
         return dets, last
 

@@ -286,16 +286,27 @@ class RouteFinder:
         spots = self.free_spots(believed, object_id, start.position_array[:2])
         if not spots:
             return "no free re-grasp spot; " + reasons[0]
-        # One re-grasp: start → M (table) → goal.
-        mids = self._intermediates(cls, shape, start, start_on_table, goals, spots)
-        for mid in mids[: self.search.regrasp_orientations * self.search.spots_per_orientation]:
+
+        # One re-grasp: start → M (table) → goal; then two: start → M1 → M2 → goal.
+        def via_lists():
+            mids = self._intermediates(cls, shape, start, start_on_table, goals, spots)
+            limit = self.search.regrasp_orientations * self.search.spots_per_orientation
+            for mid in mids[:limit]:
+                yield [mid]
+            if self.search.max_regrasps >= 2:
+                for pair in self._two_intermediates(
+                    cls, shape, start, start_on_table, goals, spots
+                ):
+                    yield list(pair)
+
+        for via in via_lists():
             route = self._via(
                 q_start,
                 object_id,
                 shape,
                 start,
                 start_on_table,
-                [mid],
+                via,
                 goals,
                 goal_on_table,
                 goal_supports,
@@ -304,25 +315,6 @@ class RouteFinder:
             if isinstance(route, Route):
                 return route
             reasons.append(route)
-        if self.search.max_regrasps >= 2:
-            for mid1, mid2 in self._two_intermediates(
-                cls, shape, start, start_on_table, goals, spots
-            ):
-                route = self._via(
-                    q_start,
-                    object_id,
-                    shape,
-                    start,
-                    start_on_table,
-                    [mid1, mid2],
-                    goals,
-                    goal_on_table,
-                    goal_supports,
-                    top_z,
-                )
-                if isinstance(route, Route):
-                    return route
-                reasons.append(route)
         return "; ".join(reasons[:3])
 
     def _table_poses(self, cls, spots: Sequence[FloatArray]) -> list[tuple[Pose, FloatArray]]:

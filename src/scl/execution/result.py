@@ -210,10 +210,13 @@ def write_result(
     plan: Plan,
     path: str | Path,
     timing_s: Mapping[str, float] | None = None,
+    overrides: Mapping[str, Any] | None = None,
 ) -> Path:
-    """Write ``result.json`` atomically; returns the path."""
+    """Write ``result.json`` atomically (top-level keys replaced by ``overrides``); returns the
+    path."""
     path = Path(path)
-    text = json.dumps(result_to_dict(result, plan, timing_s), indent=1, allow_nan=False) + "\n"
+    doc = {**result_to_dict(result, plan, timing_s), **(overrides or {})}
+    text = json.dumps(doc, indent=1, allow_nan=False) + "\n"
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(text, encoding="utf-8")

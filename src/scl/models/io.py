@@ -19,6 +19,7 @@ import json
 import math
 import types
 import typing
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -59,6 +60,11 @@ MODEL_REGISTRY: dict[str, tuple[type[nn.Module], type]] = {
 }
 
 
+def shipped_weights_dir() -> Path:
+    """The folder of the weights shipped in the package (``scl/weights/``)."""
+    return Path(str(resources.files("scl") / "weights"))
+
+
 def portable_path(path: str | Path | None) -> str | None:
     """How to record a weights path in results and sidecars without this machine's layout:
     ``scl/weights/<name>`` for the weights shipped in the package, a path relative to the
@@ -66,7 +72,7 @@ def portable_path(path: str | Path | None) -> str | None:
     if path is None:
         return None
     p = Path(path).resolve()
-    shipped = (Path(__file__).resolve().parents[1] / "weights").resolve()
+    shipped = shipped_weights_dir().resolve()
     for base, prefix in ((shipped, Path("scl/weights")), (Path.cwd().resolve(), Path())):
         if p.is_relative_to(base):
             return str(prefix / p.relative_to(base))

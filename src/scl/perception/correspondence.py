@@ -97,6 +97,14 @@ def resting_representative(shape: str, q: NDArray[np.float64] | Sequence[float])
     return best if best[3] >= 0 else -best
 
 
+def resting_pose(class_index: int, pose: Pose) -> Pose:
+    """``pose`` with its orientation labelled by :func:`resting_representative`."""
+    shape = get_class(class_index).name
+    return Pose.from_arrays(
+        pose.position_array, resting_representative(shape, pose.orientation_array)
+    )
+
+
 def rotation_between(shape: str, q_from, q_to) -> tuple[float, float]:
     """``(angle rad, orientation error)`` of the smallest rotation from ``q_from`` to an
     orientation of ``shape`` that looks like ``q_to`` (up to symmetry)."""

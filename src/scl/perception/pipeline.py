@@ -19,7 +19,6 @@ from __future__ import annotations
 import time
 import warnings
 from dataclasses import dataclass, field, replace
-from importlib import resources
 from pathlib import Path
 from typing import Literal
 
@@ -30,7 +29,7 @@ from numpy.typing import NDArray
 from scl.core.geometry import Pose
 from scl.core.observation import BACKGROUND_ID, Observation
 from scl.core.scene import SceneSpec
-from scl.models.io import load_model
+from scl.models.io import load_model, shipped_weights_dir
 from scl.models.pointnet2 import PointNet2Classifier, PointNet2Segmenter, normalize_to_unit_ball
 from scl.perception.errors import PerceptionError
 from scl.perception.fusion import FusedCloud, FusionConfig, fuse_observation
@@ -132,7 +131,7 @@ class PerceptionModels:
     ) -> PerceptionModels:
         """Load ``segmenter.safetensors`` and ``classifier.safetensors`` from ``folder`` (default:
         the weights shipped in the package, ``scl/weights/``)."""
-        base = Path(str(resources.files("scl") / "weights")) if folder is None else Path(folder)
+        base = shipped_weights_dir() if folder is None else Path(folder)
         models = []
         for name in (SEGMENTER_FILE, CLASSIFIER_FILE):
             path = base / name

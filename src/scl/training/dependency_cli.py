@@ -18,7 +18,6 @@ import argparse
 import json
 import sys
 import time
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +31,9 @@ _MINE = ("dependency", "mlp-baseline")
 
 def shipped_weights(name: str) -> Path:
     """A file of the package's ``scl/weights/`` folder (may not exist)."""
-    return Path(str(resources.files("scl") / "weights")) / name
+    from scl.models.io import shipped_weights_dir  # torch: only when needed
+
+    return shipped_weights_dir() / name
 
 
 def _weights(path: str | None, name: str, flag: str) -> str:
