@@ -48,3 +48,52 @@ def test_scene_mass_override(world):
     world.spawn_object(spec)
     mass = p.getDynamicsInfo(world.objects[0].body_id, -1, physicsClientId=world.client_id)[0]
     assert mass == pytest.approx(0.25)
+
+
+def _in_place(world, target) -> list[bool]:
+    from scl.execution.result import object_errors
+
+    return [object_errors(o.shape, world.pose(o.id), o.pose)[3] for o in target.objects]
+
+
+def test_a_sleeping_world_keeps_a_dense_structure_in_place_where_an_awake_one_creeps():
+    # The exact 24-object target of the closed-large benchmark's scene 2: awake, PyBullet's
+    # solver tilts a bridge past the contract's 0.03 within 30 s; asleep it stands for 60 s.
+    from scl.data.seeds import scene_seed
+    from scl.scenes.generator import GeneratorConfig, StructureGenerator
+
+    generator = StructureGenerator(GeneratorConfig(objects=(20, 25), levels=(3, 3)))
+    target = generator.generate(scene_seed(7, "test", 2)).scene
+    with World() as awake, World(sleeping=True) as asleep:
+        awake.spawn_scene(target)
+        asleep.spawn_scene(target)
+        awake.step(30 * 240)
+        asleep.step(60 * 240)
+        assert not all(_in_place(awake, target))
+        assert all(_in_place(asleep, target))
+
+
+def test_sleeping_objects_fall_and_topple_as_awake_ones_do():
+    tilted = quat_from_axis_angle([0, 1, 0], np.radians(30))
+    falling = scene(obj(0, "cube", [0, 0, 0.2]), obj(1, "cuboid", [0.2, 0, 0.04], tilted))
+    with World() as awake, World(sleeping=True) as asleep:
+        for world in (awake, asleep):
+            world.spawn_scene(falling)
+            world.step(3 * 240)
+        assert asleep.pose(0).position[2] == pytest.approx(0.015, abs=5e-4)
+        assert asleep.pose(1).position[2] < 0.03  # toppled from its edge
+        for oid in (0, 1):
+            gap = np.linalg.norm(asleep.pose(oid).position_array - awake.pose(oid).position_array)
+            assert gap < 1e-3
+
+
+def test_a_contact_wakes_a_sleeping_object():
+    import pybullet as p
+
+    with World(sleeping=True) as world:
+        world.spawn_scene(scene(obj(0, "cube", [0, 0, 0.015])))
+        world.step(4 * 240)  # asleep by now
+        hit = world.spawn_object(obj(1, "cube", [-0.1, 0, 0.015]))
+        p.resetBaseVelocity(hit.body_id, [1.0, 0, 0], [0, 0, 0], physicsClientId=world.client_id)
+        world.step(240)
+        assert world.pose(0).position[0] > 0.01

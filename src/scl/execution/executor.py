@@ -183,6 +183,9 @@ class ExecutorConfig:
     )
     """Rectangle (x range, y range) of re-grasp spots: the free −y side of the table."""
     regrasp_spacing_m: float = 0.07
+    sleeping: bool = True
+    """Objects at rest sleep (``World(sleeping=True)``): without it PyBullet's solver lets the
+    built structure creep past the in-place thresholds while the robot works on."""
 
     def bases(self) -> tuple[Pose, ...]:
         if self.base_poses is not None:
@@ -338,7 +341,7 @@ class Episode:
 
     def _setup(self) -> None:
         cfg = self.cfg
-        self.world = World()
+        self.world = World(sleeping=cfg.sleeping)
         self.world.spawn_scene(self.initial)
         spec = UR5eSpec(tool=cfg.tool)
         self.arms: list[UR5eArm] = []
@@ -994,6 +997,7 @@ class Episode:
         if not placed:
             return
         oid = placed[int(self.rng.integers(len(placed)))]
+        self.world.wake(oid)
         body = self.world.objects[oid].body_id
         mass = p.getDynamicsInfo(body, -1, physicsClientId=self.world.client_id)[0]
         angle = float(self.rng.uniform(0, 2 * math.pi))

@@ -24,6 +24,11 @@ TIME_STEP_S = 1.0 / 240.0
 LATERAL_FRICTION = 0.5
 RESTITUTION = 0.0
 TABLE_HALF_SIZE_M = 1.0
+SLEEP_THRESHOLD = 1e-4
+"""Bullet deactivation threshold of a sleeping-enabled object: the sum of its squared linear
+(m/s) and angular (rad/s) speeds must stay below this (≈ 1 cm/s or 0.01 rad/s) for Bullet's 2 s
+before the body sleeps; a contact with a moving body or a force wakes it. Far below any real
+motion, far above the solver's creep (micrometres per second)."""
 
 
 @dataclass(frozen=True)
@@ -42,10 +47,16 @@ class World:
 
     Args:
         gui: open the PyBullet GUI instead of a headless DIRECT client.
+        sleeping: let objects at rest sleep (Bullet deactivation, see :data:`SLEEP_THRESHOLD`).
+            Without it PyBullet's contact solver lets resting stacks creep: an exactly spawned
+            20–25 object target drifts past the contract's in-place thresholds within 30 s
+            (tested in ``tests/sim/test_world.py``). The executor's world sleeps; the data
+            engine's stability check runs awake, so it still sees every slow slide.
     """
 
-    def __init__(self, gui: bool = False) -> None:
+    def __init__(self, gui: bool = False, sleeping: bool = False) -> None:
         self.gui = gui
+        self.sleeping = sleeping
         self.client_id = p.connect(p.GUI if gui else p.DIRECT)
         if self.client_id < 0:
             raise RuntimeError("could not start a PyBullet client")
@@ -123,6 +134,10 @@ class World:
             "restitution": RESTITUTION,
             "collisionMargin": 0.0,
         }
+        if self.sleeping:
+            dynamics.update(
+                activationState=p.ACTIVATION_STATE_ENABLE_SLEEPING, sleepThreshold=SLEEP_THRESHOLD
+            )
         if spec.mass_kg is not None:
             cls = get_class(spec.shape)
             inertia = np.linalg.eigvalsh(cls.inertia_kg_m2(spec.mass_kg))
@@ -155,6 +170,13 @@ class World:
             obj.body_id, com.position, com.orientation, physicsClientId=cid
         )
         p.resetBaseVelocity(obj.body_id, [0, 0, 0], [0, 0, 0], physicsClientId=cid)
+
+    def wake(self, object_id: int) -> None:
+        """Wake a sleeping object (before forces that are not contacts act on it)."""
+        body = self.objects[object_id].body_id
+        p.changeDynamics(
+            body, -1, activationState=p.ACTIVATION_STATE_WAKE_UP, physicsClientId=self.client_id
+        )
 
     def pose(self, object_id: int) -> Pose:
         """Current pose of an object's frame (CONTRACT.md §1), from its centre-of-mass frame."""

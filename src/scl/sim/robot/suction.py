@@ -278,6 +278,10 @@ class SuctionGripper:
         T_world_cupcom = Pose.from_arrays(tool_com[0], tool_com[1])
         T_world_body = self._body_pose(chosen.body_id)
         T_cupcom_body = T_world_cupcom.inverse().compose(T_world_body)
+        # A sleeping body (World(sleeping=True)) would ignore the constraint until touched.
+        p.changeDynamics(
+            chosen.body_id, -1, activationState=p.ACTIVATION_STATE_WAKE_UP, physicsClientId=cid
+        )
         self._constraint_id = p.createConstraint(
             parentBodyUniqueId=self.arm.body_id,
             parentLinkIndex=self.arm.cup_link,
