@@ -72,13 +72,12 @@ def _scene_pair(suite: str, seed: int, index: int):
 def static_control(target, seconds: float) -> dict:
     """The target structure spawned exactly and left to physics for ``seconds``: how many of its
     objects are still in place (CONTRACT §7)? Bounds what any executor can reach, since the
-    structure stands that long in an episode. Same physics as the executor's world (objects at
-    rest sleep; awake, PyBullet's solver lets some stacks creep)."""
+    structure stands that long in an episode. Same physics as the executor's world (without
+    its friction anchors PyBullet's solver lets some stacks creep)."""
     from scl.execution.executor import ExecutorConfig
     from scl.execution.result import object_errors
-    from scl.sim.world import World
 
-    world = World(sleeping=ExecutorConfig().sleeping)
+    world = ExecutorConfig().world()
     try:
         world.spawn_scene(target)
         world.step(round(seconds * 240))

@@ -56,27 +56,37 @@ def _in_place(world, target) -> list[bool]:
     return [object_errors(o.shape, world.pose(o.id), o.pose)[3] for o in target.objects]
 
 
-def test_a_sleeping_world_keeps_a_dense_structure_in_place_where_an_awake_one_creeps():
-    # The exact 24-object target of the closed-large benchmark's scene 2: awake, PyBullet's
-    # solver tilts a bridge past the contract's 0.03 within 30 s; asleep it stands for 60 s.
+def test_friction_anchors_keep_a_dense_structure_in_place_where_plain_contacts_creep():
+    # The exact 24-object target of the closed-large benchmark's scene 2. Plain PyBullet
+    # contacts tilt a bridge past the contract's 0.03 within 30 s; with friction anchors it
+    # stands for 60 s awake (the executor's arm keeps structures awake), and asleep too.
     from scl.data.seeds import scene_seed
     from scl.scenes.generator import GeneratorConfig, StructureGenerator
 
     generator = StructureGenerator(GeneratorConfig(objects=(20, 25), levels=(3, 3)))
     target = generator.generate(scene_seed(7, "test", 2)).scene
-    with World() as awake, World(sleeping=True) as asleep:
-        awake.spawn_scene(target)
-        asleep.spawn_scene(target)
-        awake.step(30 * 240)
+    with (
+        World() as plain,
+        World(friction_anchors=True) as anchored,
+        World(sleeping=True) as asleep,
+    ):
+        for world in (plain, anchored, asleep):
+            world.spawn_scene(target)
+        plain.step(30 * 240)
+        anchored.step(60 * 240)
         asleep.step(60 * 240)
-        assert not all(_in_place(awake, target))
+        assert not all(_in_place(plain, target))
+        assert all(_in_place(anchored, target))
         assert all(_in_place(asleep, target))
 
 
 def test_sleeping_objects_fall_and_topple_as_awake_ones_do():
     tilted = quat_from_axis_angle([0, 1, 0], np.radians(30))
     falling = scene(obj(0, "cube", [0, 0, 0.2]), obj(1, "cuboid", [0.2, 0, 0.04], tilted))
-    with World() as awake, World(sleeping=True) as asleep:
+    with (
+        World(friction_anchors=True) as awake,
+        World(sleeping=True, friction_anchors=True) as asleep,
+    ):
         for world in (awake, asleep):
             world.spawn_scene(falling)
             world.step(3 * 240)

@@ -183,9 +183,15 @@ class ExecutorConfig:
     )
     """Rectangle (x range, y range) of re-grasp spots: the free −y side of the table."""
     regrasp_spacing_m: float = 0.07
+    friction_anchors: bool = True
     sleeping: bool = True
-    """Objects at rest sleep (``World(sleeping=True)``): without it PyBullet's solver lets the
-    built structure creep past the in-place thresholds while the robot works on."""
+    """The world's contact options (:class:`~scl.sim.world.World`): friction anchors stop
+    PyBullet's solver from creeping the built structure past the in-place thresholds while the
+    robot works on; sleeping freezes what nothing touches."""
+
+    def world(self) -> World:
+        """A world with this configuration's physics options."""
+        return World(sleeping=self.sleeping, friction_anchors=self.friction_anchors)
 
     def bases(self) -> tuple[Pose, ...]:
         if self.base_poses is not None:
@@ -341,7 +347,7 @@ class Episode:
 
     def _setup(self) -> None:
         cfg = self.cfg
-        self.world = World(sleeping=cfg.sleeping)
+        self.world = cfg.world()
         self.world.spawn_scene(self.initial)
         spec = UR5eSpec(tool=cfg.tool)
         self.arms: list[UR5eArm] = []

@@ -171,6 +171,39 @@ def retreat_pose(tool_release: Pose, distance_m: float) -> Pose:
     return _translated(tool_release, back * distance_m)
 
 
+MAX_LINE_JUMP_RAD = 1.2
+"""Key configurations joined by a short straight tool line differ by less than this in every
+joint; more is another IK branch (the line would swing the arm through a singularity)."""
+
+
+def _branch_chain(
+    arm: UR5eArm,
+    accept,
+    seed_rad: FloatArray,
+    stages: tuple[tuple[str, Pose], ...],
+) -> list[FloatArray] | str:
+    """Configurations for ``stages`` (name, tool pose), all on one IK branch: every accepted
+    solution of the first, most constrained pose (nearest to ``seed_rad`` first), each followed
+    by the nearest solutions of the next poses; the first chain without a branch change, or
+    why there is none."""
+    first, *rest = stages
+    why = f"{first[0]}: no IK solution"
+    for q0 in arm.ik_solutions(first[1], seed_rad, accept=accept):
+        chain = [q0]
+        for name, pose in rest:
+            q = arm.solve_ik(pose, chain[-1], accept=accept)
+            if q is None:
+                why = f"{name}: no IK solution"
+                break
+            if float(np.max(np.abs(q - chain[-1]))) > MAX_LINE_JUMP_RAD:
+                why = f"{name}: IK branch change on a short straight line"
+                break
+            chain.append(q)
+        else:
+            return chain
+    return why
+
+
 def solve_leg(
     arm: UR5eArm,
     arm_index: int,
@@ -214,28 +247,21 @@ def solve_leg(
     tool_above_pick = _at_height(tool_pre, hover_pick)
     tool_above_place = _at_height(tool_release, hover_place)
     ok = upright(arm)
-    q_ap = arm.solve_ik(tool_above_pick, q_start_rad, accept=ok)
-    if q_ap is None:
-        return "above the pick: no IK solution"
-    q_pre = arm.solve_ik(tool_pre, q_ap, accept=ok)
-    if q_pre is None:
-        return "pre-grasp: no IK solution"
-    q_grasp = arm.solve_ik(tool_grasp, q_pre, accept=ok)
-    if q_grasp is None:
-        return "grasp: no IK solution"
-    q_aplace = arm.solve_ik(tool_above_place, q_ap, accept=ok)
-    if q_aplace is None:
-        return "above the place: no IK solution"
-    q_rel = arm.solve_ik(tool_release, q_aplace, accept=ok)
-    if q_rel is None:
-        return "release: no IK solution"
-    for a, b, what in (
-        (q_ap, q_pre, "pre-grasp"),
-        (q_pre, q_grasp, "grasp"),
-        (q_aplace, q_rel, "release"),
-    ):
-        if float(np.max(np.abs(a - b))) > 1.2:
-            return f"{what}: IK branch change on a short straight line"
+    pick = _branch_chain(
+        arm,
+        ok,
+        q_start_rad,
+        (("grasp", tool_grasp), ("pre-grasp", tool_pre), ("above the pick", tool_above_pick)),
+    )
+    if isinstance(pick, str):
+        return pick
+    q_grasp, q_pre, q_ap = pick
+    place = _branch_chain(
+        arm, ok, q_ap, (("release", tool_release), ("above the place", tool_above_place))
+    )
+    if isinstance(place, str):
+        return place
+    q_rel, q_aplace = place
     m = margins if margins is not None else Margins()
     oid = leg.object_id
     held = Held(leg.shape, np.linalg.inv(T_ot))
@@ -358,6 +384,9 @@ def check_leg_paths(
     every = cfg.check_every_steps
     lower_margins = replace(m, held_object=min(m.held_object, 0.001))
     scene.move_object(oid, leg.pick_pose)
+    # A vertical lift only moves the object away from its neighbours beside and below it
+    # (e.g. a block standing 2 mm from another): those do not block the lift.
+    neighbours = tuple(scene.beside_or_below(oid, m.held_object))
     try:
         to_pick = joint_trajectory(arm, q_start_rad, plan.q_above_pick, cfg.joint_speed_rad_s)
         reason = _check_samples(scene, arm_index, to_pick, every, margins=m)
@@ -391,6 +420,7 @@ def check_leg_paths(
             skip_below_z_m=plan.tool_grasp.position[2] + 0.012,
             held=held,
             margins=m,
+            held_ignore_objects=neighbours,
         )
         if reason is not None:
             return f"lift: {reason}"

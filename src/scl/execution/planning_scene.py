@@ -144,6 +144,20 @@ class PlanningScene:
         else:
             self._put(body, self._T_object_com[oid], pose.as_matrix())
 
+    def beside_or_below(self, oid: int, distance_m: float) -> list[int]:
+        """Objects of the scene within ``distance_m`` of object ``oid`` (at its scene pose)
+        none of whose nearest points lies above it: what a vertical lift of ``oid`` moves away
+        from, never into."""
+        body = self.object_bodies[oid]
+        out = []
+        for other, obj in self.object_bodies.items():
+            points = self._near(body, obj, distance_m) if other != oid else ()
+            # pt[7]: the normal on ``other`` towards ``oid``; pointing down means ``other`` is
+            # above it.
+            if points and all(pt[7][2] > -0.5 for pt in points):
+                out.append(other)
+        return out
+
     def overlapping(self, shape: str, pose: Pose, depth_m: float = 0.0015) -> list[int]:
         """Objects of the scene that a ``shape`` at ``pose`` would penetrate by more than
         ``depth_m`` (touching neighbours and supports do not count)."""

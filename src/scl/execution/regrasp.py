@@ -23,7 +23,15 @@ from numpy.typing import NDArray
 
 from scl.core.geometry import Pose, quat_from_axis_angle, quat_multiply
 from scl.execution.grasps import CupSite, cup_sites
-from scl.execution.legs import Heights, Leg, LegConfig, LegPlan, check_leg_paths, solve_leg
+from scl.execution.legs import (
+    Heights,
+    Leg,
+    LegConfig,
+    LegPlan,
+    check_leg_paths,
+    solve_leg,
+    upright,
+)
 from scl.execution.planning_scene import Margins, PlanningScene
 from scl.objects.catalog import get_class
 from scl.objects.symmetry import SYMMETRIES
@@ -137,11 +145,10 @@ class RouteFinder:
         start_on_table: bool,
         goals: Sequence[Pose],
         goal_on_table: bool,
-        limit: int,
     ) -> list[tuple[float, CupSite, float, Pose]]:
-        """Best (score, site, psi, goal) candidates for one leg, diversified: the best cup
-        rotation of every (site, goal) pair first, then the second best of every pair, … (a
-        site blocked by a neighbour fails for every rotation alike)."""
+        """Every (score, site, psi, goal) candidate for one leg, best first and diversified:
+        the best cup rotation of every (site, goal) pair first, then the second best of every
+        pair, … (a site blocked by a neighbour fails for every rotation alike)."""
         groups: list[list[tuple[float, CupSite, float, Pose]]] = []
         T_start = start.as_matrix()
         for site in cup_sites(shape, self.cup_radius_m):
@@ -167,11 +174,22 @@ class RouteFinder:
                 groups.append(group)
         out: list[tuple[float, CupSite, float, Pose]] = []
         for rank in range(len(PSI_GRID_RAD)):
-            layer = sorted((g[rank] for g in groups if len(g) > rank), key=lambda c: c[0])
-            out.extend(layer)
-            if len(out) >= limit:
-                break
-        return out[:limit]
+            out.extend(sorted((g[rank] for g in groups if len(g) > rank), key=lambda c: c[0]))
+        return out
+
+    def _reachable(self, q_seed: FloatArray, site: CupSite, psi: float, start: Pose, goal: Pose):
+        """Whether the arm can hold the cup on ``site`` at rotation ``psi`` both at the grasp
+        (object at ``start``) and at the release (``goal`` raised by the release height): two
+        closed-form IK solves, ~1 ms, against ~30 ms for a full :func:`solve_leg`. The score
+        of :meth:`_ranked` cannot tell which cup rotations the wrist can reach."""
+        T_ot = site.T_object_tool(psi)
+        ok = upright(self.arm)
+        release = goal.as_matrix()
+        release[2, 3] += self.cfg.release_height_m
+        return all(
+            self.arm.solve_ik(Pose.from_matrix(T @ T_ot), q_seed, accept=ok) is not None
+            for T in (start.as_matrix(), release)
+        )
 
     # ------------------------------------------------------------------ solving
 
@@ -224,9 +242,15 @@ class RouteFinder:
         full: bool,
     ) -> tuple[LegPlan | None, str]:
         last = "no cup site faces up both before and after"
-        for _, site, psi, goal in self._ranked(
-            shape, start, start_on_table, goals, goal_on_table, limit
-        ):
+        tried = 0
+        for _, site, psi, goal in self._ranked(shape, start, start_on_table, goals, goal_on_table):
+            if tried >= limit:
+                break
+            if not self._reachable(q_start, site, psi, start, goal):
+                if tried == 0:
+                    last = "no cup site and rotation the arm reaches both before and after"
+                continue
+            tried += 1
             leg = Leg(object_id, shape, site, psi, start, goal, goal_on_table, supports)
             plan = self._solve(q_start, leg, heights, full)
             if not isinstance(plan, str):

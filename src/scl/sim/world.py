@@ -47,16 +47,25 @@ class World:
 
     Args:
         gui: open the PyBullet GUI instead of a headless DIRECT client.
-        sleeping: let objects at rest sleep (Bullet deactivation, see :data:`SLEEP_THRESHOLD`).
-            Without it PyBullet's contact solver lets resting stacks creep: an exactly spawned
-            20–25 object target drifts past the contract's in-place thresholds within 30 s
-            (tested in ``tests/sim/test_world.py``). The executor's world sleeps; the data
-            engine's stability check runs awake, so it still sees every slow slide.
+        friction_anchors: give every object Bullet's friction anchors (contact points that
+            remember where they started, correcting friction drift). Without them PyBullet's
+            solver lets resting stacks creep: an exactly spawned 24-object target tilts a bridge
+            past the contract's in-place thresholds within 30 s; with them it stands for 200 s
+            (``tests/sim/test_world.py``).
+        sleeping: let objects at rest sleep (Bullet deactivation, see :data:`SLEEP_THRESHOLD`):
+            no drift and no integration cost while nothing touches them. Bullet keeps a body
+            awake while its broadphase box overlaps an awake one's (e.g. a moving arm's).
+
+    The executor's world uses both; the data engine's world (structure generation and its
+    stability check, datasets) uses neither, so its scenes stay as they were generated.
     """
 
-    def __init__(self, gui: bool = False, sleeping: bool = False) -> None:
+    def __init__(
+        self, gui: bool = False, sleeping: bool = False, friction_anchors: bool = False
+    ) -> None:
         self.gui = gui
         self.sleeping = sleeping
+        self.friction_anchors = friction_anchors
         self.client_id = p.connect(p.GUI if gui else p.DIRECT)
         if self.client_id < 0:
             raise RuntimeError("could not start a PyBullet client")
@@ -134,6 +143,8 @@ class World:
             "restitution": RESTITUTION,
             "collisionMargin": 0.0,
         }
+        if self.friction_anchors:
+            dynamics["frictionAnchor"] = 1
         if self.sleeping:
             dynamics.update(
                 activationState=p.ACTIVATION_STATE_ENABLE_SLEEPING, sleepThreshold=SLEEP_THRESHOLD

@@ -10,7 +10,7 @@ of looping until it is. :meth:`UR5eArm.set_joint_positions` (a reset) is for sta
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,7 +18,12 @@ import pybullet as p
 from numpy.typing import ArrayLike
 
 from scl.core.geometry import Pose, quat_from_axis_angle, quat_multiply, yaw_quat
-from scl.sim.robot.kinematics import nearest_within_limits, pose_error, solve_ik_analytic
+from scl.sim.robot.kinematics import (
+    ik_solutions,
+    nearest_within_limits,
+    pose_error,
+    solve_ik_analytic,
+)
 from scl.sim.robot.ur5e_model import (
     ARM_JOINT_NAMES,
     SUCTION_BODY_LINK,
@@ -287,6 +292,25 @@ class UR5eArm:
             self.spec,
             max_position_error_m=max_position_error_m,
             max_orientation_error_rad=max_orientation_error_rad,
+            accept=accept,
+        )
+
+    def ik_solutions(
+        self,
+        target_pose: Pose,
+        seed_q_rad: ArrayLike,
+        *,
+        accept: Callable[[FloatArray], bool] | None = None,
+    ) -> Iterator[FloatArray]:
+        """Every closed-form solution of :meth:`solve_ik` (each IK branch), nearest to the seed
+        first: for searches that pick the branch from a constrained pose."""
+        T_base_flange = self._T_base_world @ target_pose.as_matrix() @ self._T_tool_flange
+        return ik_solutions(
+            T_base_flange,
+            np.asarray(seed_q_rad, float),
+            self.spec,
+            max_position_error_m=IK_POSITION_TOLERANCE_M,
+            max_orientation_error_rad=IK_ORIENTATION_TOLERANCE_RAD,
             accept=accept,
         )
 

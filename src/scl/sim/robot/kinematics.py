@@ -20,7 +20,7 @@ Every candidate is checked by forward kinematics, so numerical edge cases never 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -171,7 +171,7 @@ def _rigid_inverse(T: FloatArray) -> FloatArray:
     return out
 
 
-def solve_ik_analytic(
+def ik_solutions(
     T_base_flange: ArrayLike,
     seed_q_rad: ArrayLike,
     spec: UR5eSpec = UR5E_SPEC,
@@ -180,17 +180,16 @@ def solve_ik_analytic(
     max_orientation_error_rad: float = 1e-6,
     joint_weights: ArrayLike = (1.0, 1.0, 1.0, 1.0, 1.0, 1.0),
     accept: Callable[[FloatArray], bool] | None = None,
-) -> FloatArray | None:
-    """The closed-form solution nearest to ``seed_q_rad`` (weighted Euclidean distance in joint
-    space) that respects the joint limits, reproduces the pose by forward kinematics within
-    the tolerances and, when given, satisfies ``accept`` (e.g. "elbow up"); ``None`` when there
-    is none."""
+) -> Iterator[FloatArray]:
+    """The closed-form solutions (up to 8), nearest to ``seed_q_rad`` first (weighted Euclidean
+    distance in joint space), that respect the joint limits, reproduce the pose by forward
+    kinematics within the tolerances and, when given, satisfy ``accept`` (e.g. "elbow up")."""
     seed = np.asarray(seed_q_rad, dtype=np.float64).reshape(6)
     weights = np.asarray(joint_weights, dtype=np.float64)
     T = np.asarray(T_base_flange, dtype=np.float64)
     candidates = ik_candidates(T, spec, theta6_when_singular_rad=float(seed[5]))
     if not candidates:
-        return None
+        return
     shifted, valid = _nearest_within_limits_all(np.stack(candidates), seed, spec)
     ranked: list[tuple[float, FloatArray]] = [
         (float(np.sum(weights * (q - seed) ** 2)), q)
@@ -205,5 +204,15 @@ def solve_ik_analytic(
             and dr <= max_orientation_error_rad
             and (accept is None or accept(q))
         ):
-            return q
-    return None
+            yield q
+
+
+def solve_ik_analytic(
+    T_base_flange: ArrayLike,
+    seed_q_rad: ArrayLike,
+    spec: UR5eSpec = UR5E_SPEC,
+    **options,
+) -> FloatArray | None:
+    """The first of :func:`ik_solutions` (the nearest to the seed), ``None`` when there is
+    none; ``options`` are those of :func:`ik_solutions`."""
+    return next(ik_solutions(T_base_flange, seed_q_rad, spec, **options), None)
