@@ -61,6 +61,24 @@ def test_quarter_turn_flip_is_executed(flip_pair) -> None:
     assert result.objects[0].orientation_error_sym < 0.01
 
 
+def test_an_upright_roof_is_picked_by_its_small_end_face() -> None:
+    """The open benchmark suite's scene 97 (seed 7): a roof standing in the staging area offers
+    only its end faces (8.5 mm above the table, the cup horizontal). Most cup rotations there
+    are out of the wrist's reach and the nearest IK branch of the hover pose is not the
+    grasp's; the route search skips the former and takes the branch from the grasp (this
+    episode failed before it did)."""
+    from scl.data.seeds import scene_seed
+    from scl.scenes.generator import GeneratorConfig, StructureGenerator
+    from scl.scenes.initial import generate_initial_layout
+
+    generator = StructureGenerator(GeneratorConfig(objects=(8, 10), levels=(3, 3)))
+    target = generator.generate(scene_seed(7, "test", 97)).scene
+    initial = generate_initial_layout(target, scene_seed(7, "test", 97, "layout"))
+    assert any(o.shape == "roof" and o.pose.position[2] < 0.01 for o in initial.objects)
+    result = execute_plan(ground_truth_plan(target, initial), initial, target)
+    assert result.success, (result.events, result.actions)
+
+
 def test_regrasp_via_the_table_and_the_leg_cap(roll_pair) -> None:
     """The half roll goes via the table (a re-grasp, then the place); with one leg allowed per
     task the executor stops after the put-down with a recorded reason, instead of looping."""

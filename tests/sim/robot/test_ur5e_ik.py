@@ -11,6 +11,7 @@ from scl.core.geometry import Pose, quat_from_axis_angle, quat_multiply
 from scl.sim.robot.arm import HOME_Q_RAD, UR5eArm, tool_down_quat
 from scl.sim.robot.kinematics import (
     ik_candidates,
+    ik_solutions,
     nearest_within_limits,
     pose_error,
     solve_ik_analytic,
@@ -46,6 +47,20 @@ def test_solution_nearest_to_the_seed_is_returned() -> None:
         solution = solve_ik_analytic(forward_kinematics(q), seed)
         assert solution is not None
         assert solution == pytest.approx(q, abs=1e-7)
+
+
+def test_ik_solutions_are_every_branch_nearest_first() -> None:
+    q = np.array([0.3, -1.2, 1.4, -1.8, -1.5, 0.4])
+    T = forward_kinematics(q)
+    seed = q + 0.05
+    solutions = list(ik_solutions(T, seed))
+    assert len(solutions) == 8  # the generic pose's eight branches, all within the limits
+    distances = [float(np.sum((s - seed) ** 2)) for s in solutions]
+    assert distances == sorted(distances)
+    np.testing.assert_allclose(solutions[0], q, atol=1e-9)
+    np.testing.assert_allclose(solve_ik_analytic(T, seed), solutions[0])
+    elbow_up = list(ik_solutions(T, seed, accept=lambda c: c[2] > 0))
+    assert 0 < len(elbow_up) < 8 and all(c[2] > 0 for c in elbow_up)
 
 
 def test_wrist_singularity_keeps_the_seed_wrist_3_angle() -> None:
