@@ -175,8 +175,18 @@ class ExecutorConfig:
     arm_clearance_m: float = 0.03
     reservation_every_steps: int = 6
     task_spacing_m: float = 0.15
-    """Two arms: picks and places of concurrent tasks keep this far apart (horizontally)."""
+    """Two arms: a task's pick keeps this far (horizontally) from the other arm's current pick
+    and place, and its place from the other's pick."""
+    place_claims: bool = True
+    """Two arms: before carrying an object to its place an arm claims the place (until its
+    task ends); no other arm carries to a place within ``task_spacing_m`` of a claimed one, it
+    waits with its object at its start configuration instead. The other arm picks its next
+    object meanwhile. Without claims concurrent tasks keep their places apart from the start."""
     max_wait_s: float = 40.0
+    give_way_after_s: float = 1.0
+    """Two arms: an empty-handed arm that has waited this long to approach its pick while the
+    other has claimed a place gives its task up for now and goes back to its start
+    configuration (the claiming arm may be waiting for it to move)."""
     regrasp_area_xy: tuple[tuple[float, float], tuple[float, float]] = (
         (-0.21, 0.21),
         (-0.40, -0.22),
@@ -231,6 +241,11 @@ class _LegOutcome:
     placed: bool
     lost: bool
     reason: str
+    deferred: bool = False
+    """Two arms: the leg gave way to an arm with a place claim before touching anything."""
+
+
+GAVE_WAY = "gave way to the arm placing"
 
 
 def _translated(pose: Pose, offset) -> Pose:
@@ -398,6 +413,13 @@ class Episode:
         self.clear_requests: dict[int, int] = {oid: 0 for oid in self.goal}
         self.active: dict[int, int | None] = {i: None for i in range(len(self.arms))}
         self.active_goals: dict[int, list[Pose]] = {i: [] for i in range(len(self.arms))}
+        self.placing: dict[int, np.ndarray] = {}
+        """Two arms: arm → the (x, y) of its claimed place."""
+        self.place_future: dict[int, list[tuple[np.ndarray, Held | None]]] = {}
+        """Arm with a claim → where it will be until its task ends (key configurations of its
+        place, retreat and way home): the other arm's approaches keep clear of them too."""
+        self.carrying: dict[int, bool] = {i: False for i in range(len(self.arms))}
+        """Arm → whether its task is past the lift (its pick spot is free again)."""
         self.wait_s = {i: 0.0 for i in range(len(self.arms))}
         self.holding: dict[int, tuple[int, np.ndarray] | None] = {
             i: None for i in range(len(self.arms))
@@ -696,31 +718,40 @@ class Episode:
             return None
         if len(self.arms) > 1:
             side = float(np.sign(self.arms[arm_index].base_pose.position[0]))
-            ready.sort(key=lambda s: (s.level, -side * s.place_pose.position[0], s.step))
+            ready.sort(
+                key=lambda s: (
+                    s.level,
+                    -side * self.belief[s.initial_object].position[0],
+                    s.step,
+                )
+            )
         step = ready[0]
         oid = step.initial_object
         return _Task(oid, self.kind[oid], step.place_pose, False, self.supports.get(oid, ()))
 
     def _apart_from_other_arms(self, arm_index: int, step) -> bool:
-        """Two arms: a step may start only when its pick and place lie ``task_spacing_m``
-        (horizontally) from where the other arm picks and places now; two arms working side by
-        side, each parked in the other's way, could otherwise wait for each other until
-        ``max_wait_s``."""
-        mine = [
-            self.belief[step.initial_object].position_array[:2],
-            step.place_pose.position_array[:2],
-        ]
+        """Two arms: a step may start only when its pick lies ``task_spacing_m`` (horizontally)
+        from where the other arm picks (until it has lifted its object) and places now, and its
+        place from where the other picks; without place claims, places keep that distance
+        from each other too. Two
+        arms working side by side, each parked in the other's way, could otherwise wait for
+        each other until ``max_wait_s``."""
+        pick = self.belief[step.initial_object].position_array[:2]
+        place = step.place_pose.position_array[:2]
         for j, other in self.active.items():
             if j == arm_index or other is None:
                 continue
-            theirs = [self.belief[other].position_array[:2]]
-            theirs += [g.position_array[:2] for g in self.active_goals[j]]
+            their_places = [g.position_array[:2] for g in self.active_goals[j]]
             if other in self.goal:
-                theirs.append(self.goal[other].position_array[:2])
-            for a in mine:
-                for b in theirs:
-                    if float(np.linalg.norm(a - b)) < self.cfg.task_spacing_m:
-                        return False
+                their_places.append(self.goal[other].position_array[:2])
+            pairs = [(pick, b) for b in their_places]
+            if not self.carrying[j]:
+                their_pick = self.belief[other].position_array[:2]
+                pairs += [(pick, their_pick), (place, their_pick)]
+            if not self.cfg.place_claims:
+                pairs += [(place, b) for b in their_places]
+            if any(float(np.linalg.norm(a - b)) < self.cfg.task_spacing_m for a, b in pairs):
+                return False
         return True
 
     def _clear_task(self, oid: int) -> _Task:
@@ -814,6 +845,9 @@ class Episode:
         finally:
             self.active[i] = None
             self.active_goals[i] = []
+            self.placing.pop(i, None)
+            self.place_future.pop(i, None)
+            self.carrying[i] = False
             if oid in self.status and self.status[oid] == "active":
                 self.status[oid] = was if was != "active" else "todo"
         if len(self.arms) > 1:
@@ -907,6 +941,9 @@ class Episode:
             kind = "regrasp" if plan.leg.to_table and task.kind != "clear" else task.kind
             start = self._now_s()
             outcome = yield from self._execute_leg(i, plan)
+            if outcome.deferred:
+                self.events.append(f"t={self._now_s():.2f}s object {oid}: {outcome.reason}")
+                return
             self.actions.append(
                 ActionRecord(i, oid, kind, outcome.placed, outcome.reason, start, self._now_s())
             )
@@ -1019,8 +1056,9 @@ class Episode:
         h = self.holding[i]
         return None if h is None else Held(self.shapes[h[0]], h[1])
 
-    def _reserve(self, i: int, traj: Trajectory) -> bool:
-        """Two arms: commit ``traj`` if it keeps clear of the other arm's commitment."""
+    def _reserve(self, i: int, traj: Trajectory, avoid_place_futures: bool = False) -> bool:
+        """Two arms: commit ``traj`` if it keeps clear of the other arm's commitment (and, with
+        ``avoid_place_futures``, of where arms with a place claim will be)."""
         held = self._held(i)
         if len(self.arms) > 1:
             t0 = self.tick
@@ -1037,6 +1075,8 @@ class Episode:
                         {i: qi, j: qj}, {i: held, j: commit.held}, self.cfg.arm_clearance_m
                     ):
                         return False
+            if avoid_place_futures and not self._clear_of_place_futures(i, traj, held):
+                return False
         self.commits[i] = _Commit(self.tick, traj, held)
         return True
 
@@ -1045,17 +1085,23 @@ class Episode:
         self.commits[i] = _Commit(self.tick, Trajectory(q[None], np.zeros((1, 6))), self._held(i))
 
     def _move(
-        self, i: int, traj: Trajectory | str, stop=None
+        self, i: int, traj: Trajectory | str, stop=None, may_give_way: bool = False
     ) -> Generator[None, None, MotionOutcome]:
         if isinstance(traj, str):
             return MotionOutcome(False, traj, 0)
         arm = self.arms[i]
         waited = 0.0
-        while not self._reserve(i, traj):
+        while not self._reserve(i, traj, avoid_place_futures=may_give_way):
             yield from wait(arm, 0.05)
             waited += 0.05
             if waited > self.cfg.max_wait_s:
                 return MotionOutcome(False, "waited too long for the other arm", 0)
+            if (
+                may_give_way
+                and waited >= self.cfg.give_way_after_s
+                and any(j != i for j in self.placing)
+            ):
+                return MotionOutcome(False, GAVE_WAY, 0)
             # The world may have changed while waiting: re-plan straight from where we are.
         if waited > 0:
             self.wait_s[i] += waited
@@ -1075,7 +1121,7 @@ class Episode:
         hover_place = plan.hover_place_z_m
 
         def fail(reason: str, picked=False, lost=False) -> _LegOutcome:
-            return _LegOutcome(picked, False, lost, reason)
+            return _LegOutcome(picked, False, lost, reason, deferred=reason.endswith(GAVE_WAY))
 
         tool = arm.tool_pose()
         if tool.position[2] < hover - 0.002:
@@ -1084,17 +1130,21 @@ class Episode:
                 linear_trajectory(
                     arm, arm.joint_positions(), _at_height(tool, hover), cfg.lift_speed_m_s
                 ),
+                may_give_way=True,
             )
             if not out.success:
                 return fail(f"rise: {out.reason}")
         out = yield from self._move(
             i,
             joint_trajectory(arm, arm.joint_positions(), plan.q_above_pick, cfg.joint_speed_rad_s),
+            may_give_way=True,
         )
         if not out.success:
             return fail(f"to the pick: {out.reason}")
         out = yield from self._move(
-            i, linear_trajectory(arm, arm.joint_positions(), plan.tool_pre, cfg.descend_speed_m_s)
+            i,
+            linear_trajectory(arm, arm.joint_positions(), plan.tool_pre, cfg.descend_speed_m_s),
+            may_give_way=True,
         )
         if not out.success:
             return fail(f"down to the pre-grasp: {out.reason}")
@@ -1161,6 +1211,10 @@ class Episode:
             if q_above is None:
                 q_above = plan.q_above_place
                 tool_release = plan.tool_release
+            self.carrying[i] = True
+            if len(self.arms) > 1 and self.cfg.place_claims:
+                yield from self._claim_place(i, leg.place_pose.position_array[:2], lost)
+                self.place_future[i] = self._place_future(i, q_above, tool_release, hover_place)
             transport = joint_trajectory(arm, arm.joint_positions(), q_above, cfg.joint_speed_rad_s)
             if (
                 self.faults.grip_loss_probability > 0
@@ -1216,6 +1270,83 @@ class Episode:
         if not out.success:
             self.events.append(f"arm {i}: retreat after placing object {oid}: {out.reason}")
         return _LegOutcome(True, True, False, "placed")
+
+    def _claim_place(self, i: int, xy: np.ndarray, stop) -> Generator[None, None, None]:
+        """Claim the place at ``xy``; while another arm's claim lies within ``task_spacing_m``,
+        wait with the object at this arm's start configuration, out of the other's way (when
+        the joint move there is collision-free, else where the arm is). The simulated-time
+        budget bounds the wait."""
+
+        def free() -> bool:
+            return all(
+                float(np.linalg.norm(xy - other)) >= self.cfg.task_spacing_m
+                for j, other in self.placing.items()
+                if j != i
+            )
+
+        if not free():
+            arm = self.arms[i]
+            self._sync_scene(i)
+            home = joint_trajectory(
+                arm, arm.joint_positions(), self.ready_qs[i], self.cfg.leg.joint_speed_rad_s
+            )
+            reason = check_trajectory(
+                self.scene,
+                i,
+                home,
+                self.cfg.leg.check_every_steps,
+                self.cfg.margins,
+                held=self._held(i),
+            )
+            if reason is None:
+                yield from self._move(i, home, stop)
+            waited = 0.0
+            while not free():
+                yield from wait(arm, 0.05)
+                waited += 0.05
+            self.wait_s[i] += waited
+            self.events.append(f"t={self._now_s():.2f}s arm {i} waited {waited:.2f} s to place")
+        self.placing[i] = np.asarray(xy, dtype=np.float64)
+
+    def _place_future(
+        self, i: int, q_above: np.ndarray, tool_release: Pose, hover_place: float
+    ) -> list[tuple[np.ndarray, Held | None]]:
+        """Key configurations of arm ``i`` from above its place to its start configuration:
+        above the place and at the release (holding the object), after the retreat, above
+        it, and along the joint move home."""
+        arm = self.arms[i]
+        held = self._held(i)
+        ok = upright(arm)
+        out: list[tuple[np.ndarray, Held | None]] = [(q_above, held)]
+        q_rel = arm.solve_ik(tool_release, q_above, accept=ok)
+        if q_rel is None:
+            return out
+        out.append((q_rel, held))
+        back = retreat_pose(tool_release, self.cfg.leg.retreat_m)
+        q_last = q_rel
+        for pose in (back, _at_height(back, hover_place)):
+            q = arm.solve_ik(pose, q_last, accept=ok)
+            if q is None:
+                return out
+            out.append((q, None))
+            q_last = q
+        for share in (0.25, 0.5, 0.75, 1.0):
+            out.append((q_last + share * (self.ready_qs[i] - q_last), None))
+        return out
+
+    def _clear_of_place_futures(self, i: int, traj: Trajectory, held: Held | None) -> bool:
+        """Whether ``traj`` of arm ``i`` keeps clear of where arms with a place claim will be."""
+        every = self.cfg.reservation_every_steps
+        for j, future in self.place_future.items():
+            if j == i:
+                continue
+            for k in [*range(0, len(traj), every), len(traj) - 1]:
+                for q_j, held_j in future:
+                    if not self.scene.arms_clear(
+                        {i: traj.q_rad[k], j: q_j}, {i: held, j: held_j}, self.cfg.arm_clearance_m
+                    ):
+                        return False
+        return True
 
     def _shorter_approach(
         self, arm: UR5eArm, tool_grasp: Pose, normal: np.ndarray, speed: float, why: str

@@ -358,10 +358,12 @@ def check_trajectory(
     trajectory: Trajectory,
     every: int,
     margins: Margins | None = None,
+    held: Held | None = None,
 ) -> str | None:
-    """Collision-check every ``every``-th configuration of an empty-handed motion (and its
-    last one) against the planning scene; ``None`` when all keep the margins."""
-    return _check_samples(scene, arm_index, trajectory, every, margins=margins)
+    """Collision-check every ``every``-th configuration of a motion (and its last one),
+    empty-handed or holding ``held``, against the planning scene; ``None`` when all keep the
+    margins."""
+    return _check_samples(scene, arm_index, trajectory, every, margins=margins, held=held)
 
 
 def check_leg_paths(
