@@ -213,6 +213,9 @@ def summarize(suite: str, records: list[dict], command: str) -> dict:
     out["position_error_m"] = _ms([r["position_error_mean"] for r in ok])
     out["orientation_error"] = _ms([r["orientation_error_mean"] for r in ok])
     out["orientation_error_sym"] = _ms([r["orientation_error_sym_mean"] for r in ok])
+    good = [r for r in ok if r["success"]]
+    out["position_error_m_successful"] = _ms([r["position_error_mean"] for r in good])
+    out["orientation_error_sym_successful"] = _ms([r["orientation_error_sym_mean"] for r in good])
     out["objects"] = objects
     out["actions"] = {
         k: int(sum(r["actions"][k] for r in ok))

@@ -138,6 +138,25 @@ def test_two_arms_work_at_the_same_time(two_towers_pair) -> None:
     assert ideal_two_arm_ratio([s.level for s in plan.steps]) == 0.5
 
 
+def test_two_arms_take_turns_at_nearby_places() -> None:
+    """Places 4 cm apart: the arm that lifts second waits with its cube at its start
+    configuration until the first has placed (a place claim), then places; both succeed."""
+    from helpers import obj
+    from scl.core.scene import SceneSpec
+
+    target = SceneSpec((obj(0, "cube", (-0.02, 0.0, 0.015)), obj(1, "cube", (0.02, 0.0, 0.015))))
+    initial = SceneSpec(
+        (obj(0, "cube", (-0.09, 0.33, 0.015)), obj(1, "cube", (0.09, 0.33, 0.015))),
+        (),
+        {"target_ids": [0, 1]},
+    )
+    two = execute_plan(ground_truth_plan(target, initial), initial, target, ExecutorConfig(arms=2))
+    assert two.success, two.events
+    assert {a.arm for a in two.actions} == {0, 1}
+    assert any("to place" in e for e in two.events), two.events
+    assert two.faults["unintended_contacts"] == 0
+
+
 def test_budget_ends_an_episode_without_hanging(stack_pair) -> None:
     target, initial = stack_pair
     result = execute_plan(
