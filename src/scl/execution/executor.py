@@ -733,9 +733,8 @@ class Episode:
         """Two arms: a step may start only when its pick lies ``task_spacing_m`` (horizontally)
         from where the other arm picks (until it has lifted its object) and places now, and its
         place from where the other picks; without place claims, places keep that distance
-        from each other too. Two
-        arms working side by side, each parked in the other's way, could otherwise wait for
-        each other until ``max_wait_s``."""
+        from each other too. Two arms working side by side, each parked in the other's way,
+        could otherwise wait for each other until ``max_wait_s``."""
         pick = self.belief[step.initial_object].position_array[:2]
         place = step.place_pose.position_array[:2]
         for j, other in self.active.items():
