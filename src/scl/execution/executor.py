@@ -852,11 +852,11 @@ class Episode:
         if len(self.arms) > 1:
             yield from self._go_ready(i)
 
-    def _go_ready(self, i: int) -> Generator[None, None, None]:
-        """Two arms: after a task, back to the start configuration on the arm's own side, so
-        that an idle arm never parks over the build area in the other's way (two parked arms
-        could otherwise each wait for the other until ``max_wait_s``). Skipped when the joint
-        move would touch the believed scene."""
+    def _go_ready(self, i: int, stop=None) -> Generator[None, None, None]:
+        """Two arms: back to the start configuration on the arm's own side (after a task, or
+        holding an object while waiting for a place claim), so that the arm never parks in the
+        other's way (two parked arms could otherwise each wait for the other until
+        ``max_wait_s``). Skipped when the joint move would touch the believed scene."""
         arm = self.arms[i]
         q_now = arm.joint_positions()
         if float(np.max(np.abs(q_now - self.ready_qs[i]))) < 1e-3:
@@ -864,12 +864,12 @@ class Episode:
         self._sync_scene(i)
         home = joint_trajectory(arm, q_now, self.ready_qs[i], self.cfg.leg.joint_speed_rad_s)
         reason = check_trajectory(
-            self.scene, i, home, self.cfg.leg.check_every_steps, self.cfg.margins
+            self.scene, i, home, self.cfg.leg.check_every_steps, self.cfg.margins, self._held(i)
         )
         if reason is not None:
             self.events.append(f"t={self._now_s():.2f}s arm {i}: stays (way home: {reason})")
             return
-        out = yield from self._move(i, home)
+        out = yield from self._move(i, home, stop)
         if not out.success:
             self.events.append(f"t={self._now_s():.2f}s arm {i}: way home: {out.reason}")
 
@@ -1284,24 +1284,10 @@ class Episode:
             )
 
         if not free():
-            arm = self.arms[i]
-            self._sync_scene(i)
-            home = joint_trajectory(
-                arm, arm.joint_positions(), self.ready_qs[i], self.cfg.leg.joint_speed_rad_s
-            )
-            reason = check_trajectory(
-                self.scene,
-                i,
-                home,
-                self.cfg.leg.check_every_steps,
-                self.cfg.margins,
-                held=self._held(i),
-            )
-            if reason is None:
-                yield from self._move(i, home, stop)
+            yield from self._go_ready(i, stop)
             waited = 0.0
             while not free():
-                yield from wait(arm, 0.05)
+                yield from wait(self.arms[i], 0.05)
                 waited += 0.05
             self.wait_s[i] += waited
             self.events.append(f"t={self._now_s():.2f}s arm {i} waited {waited:.2f} s to place")
