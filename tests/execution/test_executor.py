@@ -9,6 +9,7 @@ import pytest
 
 from scl.core.geometry import Pose
 from scl.execution.executor import (
+    Episode,
     ExecutionError,
     ExecutorConfig,
     FaultConfig,
@@ -61,22 +62,50 @@ def test_quarter_turn_flip_is_executed(flip_pair) -> None:
     assert result.objects[0].orientation_error_sym < 0.01
 
 
+def _generated_open_scene(index: int):
+    from scl.data.seeds import scene_seed
+    from scl.scenes.generator import GeneratorConfig, StructureGenerator
+    from scl.scenes.initial import generate_initial_layout
+
+    generator = StructureGenerator(GeneratorConfig(objects=(8, 10), levels=(3, 3)))
+    target = generator.generate(scene_seed(7, "test", index)).scene
+    return target, generate_initial_layout(target, scene_seed(7, "test", index, "layout"))
+
+
 def test_an_upright_roof_is_picked_by_its_small_end_face() -> None:
     """The open benchmark suite's scene 97 (seed 7): a roof standing in the staging area offers
     only its end faces (8.5 mm above the table, the cup horizontal). Most cup rotations there
     are out of the wrist's reach and the nearest IK branch of the hover pose is not the
     grasp's; the route search skips the former and takes the branch from the grasp (this
     episode failed before it did)."""
-    from scl.data.seeds import scene_seed
-    from scl.scenes.generator import GeneratorConfig, StructureGenerator
-    from scl.scenes.initial import generate_initial_layout
-
-    generator = StructureGenerator(GeneratorConfig(objects=(8, 10), levels=(3, 3)))
-    target = generator.generate(scene_seed(7, "test", 97)).scene
-    initial = generate_initial_layout(target, scene_seed(7, "test", 97, "layout"))
+    target, initial = _generated_open_scene(97)
     assert any(o.shape == "roof" and o.pose.position[2] < 0.01 for o in initial.objects)
     result = execute_plan(ground_truth_plan(target, initial), initial, target)
     assert result.success, (result.events, result.actions)
+
+
+def test_a_neighbour_over_the_goal_is_placed_after_the_object_it_blocks() -> None:
+    """The open benchmark suite's scene 27 (seed 7): two pyramids of one level 10 mm apart;
+    placed in the plan's order, the first blocks the second's vertical descent and every
+    re-grasp of the second ended at the same blocked descent (it was never placed). The
+    executor now places the blocked one first, and it lands in place."""
+    target, initial = _generated_open_scene(27)
+    plan = ground_truth_plan(target, initial)
+    episode = Episode(plan, initial, target)
+    episode._setup()
+    try:
+        constrained = dict(episode.place_first)
+    finally:
+        episode._close()
+    assert constrained, "scene 27 has a blocked descent"
+    result = execute_plan(plan, initial, target)
+    placed = [a.object_id for a in result.actions if a.kind == "place" and a.success]
+    in_place = {o.initial_object: o.in_place for o in result.objects}
+    for a, before in constrained.items():
+        for b in before:
+            assert b in placed and in_place[b], (result.events, result.actions)
+            if a in placed:
+                assert placed.index(b) < placed.index(a)
 
 
 def test_regrasp_via_the_table_and_the_leg_cap(roll_pair) -> None:

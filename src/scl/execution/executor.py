@@ -63,6 +63,7 @@ from scl.execution.motion import (
     wait,
 )
 from scl.execution.observer import Observer, OracleObserver
+from scl.execution.order import descent_blockers, place_first
 from scl.execution.planning_scene import Held, Margins, PlanningScene
 from scl.execution.regrasp import RouteFinder, SearchConfig
 from scl.execution.result import (
@@ -451,6 +452,11 @@ class Episode:
             int(self.rng.integers(1, places + 1)) for _ in range(self.faults.nudges)
         )
         self._final_places = 0
+        self._looked_since_work = False
+        blockers = descent_blockers(self.scene, self.shapes, self.goal)
+        self.place_first = place_first(blockers, self.supports)
+        """Object → objects to place before it (it would block their descent)."""
+        self.scene.sync_objects(self.shapes, self.belief)
 
     def _regrasp_spots(self) -> list[list[tuple[float, float]]]:
         (x0, x1), (y0, y1) = self.cfg.regrasp_area_xy
@@ -690,6 +696,8 @@ class Episode:
             # Supports still being worked on by the other arm keep this one waiting.
             if any(s in busy for s in self.supports.get(oid, ())):
                 continue
+            if any(self.status[b] in ("todo", "active") for b in self.place_first.get(oid, ())):
+                continue
             if self.cfg.closed_loop:
                 intruders = [
                     b for b in self._intruders(oid, step.place_pose) if not self._at_own_goal(b)
@@ -795,12 +803,20 @@ class Episode:
             task = self._next_task(i)
             if task is None:
                 others_busy = any(o is not None for j, o in self.active.items() if j != i)
+                if self.cfg.closed_loop and not others_busy and not self._looked_since_work:
+                    # A last look once everything is done: a block knocked out of place
+                    # after its own verification (still moving then) is corrected too.
+                    self._looked_since_work = True
+                    yield from self._wait_rest(i, None)
+                    self._verify()
+                    continue
                 if not self._work_left() or (not others_busy and idle > 2):
                     return
                 idle += 1 if not others_busy else 0
                 yield from wait(arm, 0.1)
                 continue
             idle = 0
+            self._looked_since_work = False
             yield from self._do_task(i, task)
 
     # ================================================================== one task
@@ -1124,15 +1140,15 @@ class Episode:
 
         tool = arm.tool_pose()
         if tool.position[2] < hover - 0.002:
-            out = yield from self._move(
-                i,
-                linear_trajectory(
-                    arm, arm.joint_positions(), _at_height(tool, hover), cfg.lift_speed_m_s
-                ),
-                may_give_way=True,
+            rise = linear_trajectory(
+                arm, arm.joint_positions(), _at_height(tool, hover), cfg.lift_speed_m_s
             )
-            if not out.success:
-                return fail(f"rise: {out.reason}")
+            # A rise the IK cannot draw as a straight line (a singularity on the way) is left
+            # to the joint move, which the route search checked from these joints.
+            if not isinstance(rise, str):
+                out = yield from self._move(i, rise, may_give_way=True)
+                if not out.success:
+                    return fail(f"rise: {out.reason}")
         out = yield from self._move(
             i,
             joint_trajectory(arm, arm.joint_positions(), plan.q_above_pick, cfg.joint_speed_rad_s),

@@ -17,6 +17,7 @@ straight retreat back along the cup axis, and a vertical rise.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -176,20 +177,21 @@ MAX_LINE_JUMP_RAD = 1.2
 joint; more is another IK branch (the line would swing the arm through a singularity)."""
 
 
-def _branch_chain(
+def _branch_chains(
     arm: UR5eArm,
     accept,
     seed_rad: FloatArray,
     stages: tuple[tuple[str, Pose], ...],
-) -> list[FloatArray] | str:
-    """Configurations for ``stages`` (name, tool pose), all on one IK branch: every accepted
-    solution of the first, most constrained pose (nearest to ``seed_rad`` first), each followed
-    by the nearest solutions of the next poses; the first chain without a branch change, or
-    why there is none."""
+) -> Iterator[list[FloatArray] | str]:
+    """Configurations for ``stages`` (name, tool pose), each chain on one IK branch: for every
+    accepted solution of the first, most constrained pose (nearest to ``seed_rad`` first), the
+    nearest solutions of the next poses, or why that branch has none. At least one item."""
     first, *rest = stages
-    why = f"{first[0]}: no IK solution"
+    found = False
     for q0 in arm.ik_solutions(first[1], seed_rad, accept=accept):
+        found = True
         chain = [q0]
+        why = None
         for name, pose in rest:
             q = arm.solve_ik(pose, chain[-1], accept=accept)
             if q is None:
@@ -199,9 +201,21 @@ def _branch_chain(
                 why = f"{name}: IK branch change on a short straight line"
                 break
             chain.append(q)
-        else:
+        yield chain if why is None else why
+    if not found:
+        yield f"{first[0]}: no IK solution"
+
+
+def _first_clear_chain(chains: Iterator[list[FloatArray] | str], check) -> list[FloatArray] | str:
+    """The first chain ``check`` passes (``check(chain)`` → ``None`` or a reason), else the
+    first reason met."""
+    first_reason = None
+    for chain in chains:
+        reason = chain if isinstance(chain, str) else check(chain)
+        if reason is None:
             return chain
-    return why
+        first_reason = first_reason or reason
+    return first_reason or "no IK solution"
 
 
 def solve_leg(
@@ -246,66 +260,72 @@ def solve_leg(
     )
     tool_above_pick = _at_height(tool_pre, hover_pick)
     tool_above_place = _at_height(tool_release, hover_place)
-    ok = upright(arm)
-    pick = _branch_chain(
-        arm,
-        ok,
-        q_start_rad,
-        (("grasp", tool_grasp), ("pre-grasp", tool_pre), ("above the pick", tool_above_pick)),
-    )
-    if isinstance(pick, str):
-        return pick
-    q_grasp, q_pre, q_ap = pick
-    place = _branch_chain(
-        arm, ok, q_ap, (("release", tool_release), ("above the place", tool_above_place))
-    )
-    if isinstance(place, str):
-        return place
-    q_rel, q_aplace = place
     m = margins if margins is not None else Margins()
     oid = leg.object_id
     held = Held(leg.shape, np.linalg.inv(T_ot))
-    scene.move_object(oid, leg.pick_pose)
-    checks = (
-        ("above the pick", q_ap, {}),
-        ("pre-grasp", q_pre, {}),
-        ("grasp", q_grasp, {"tool_ignore_objects": (oid,)}),
+    release_margins = Margins(
+        arm_object=m.arm_object,
+        tool_table=m.tool_table,
+        arm_table=m.arm_table,
+        held_object=min(m.held_object, 0.5 * cfg.release_height_m),
+        held_table=min(m.held_table, 0.5 * cfg.release_height_m),
+        arm_arm=m.arm_arm,
     )
-    for name, q, extra in checks:
-        reason = scene.check(arm_index, q, margins=m, **extra)
-        if reason is not None:
-            return f"{name}: {reason}"
-    scene.move_object(oid, None)
-    try:
-        reason = scene.check(arm_index, q_aplace, held=held, margins=m)
-        if reason is not None:
-            return f"above the place: {reason}"
-        release_margins = Margins(
-            arm_object=m.arm_object,
-            tool_table=m.tool_table,
-            arm_table=m.arm_table,
-            held_object=min(m.held_object, 0.5 * cfg.release_height_m),
-            held_table=min(m.held_table, 0.5 * cfg.release_height_m),
-            arm_arm=m.arm_arm,
-        )
-        reason = scene.check(
-            arm_index,
-            q_rel,
-            held=held,
-            margins=release_margins,
-            held_ignore_objects=leg.supports,
-        )
-        if reason is not None:
-            return f"release: {reason}"
-        scene.move_object(oid, leg.place_pose)
-        q_back = arm.solve_ik(retreat_pose(tool_release, cfg.retreat_m), q_rel, accept=ok)
-        if q_back is None:
-            return "retreat: no IK solution"
-        reason = scene.check(arm_index, q_back, margins=m, tool_ignore_objects=(oid,))
-        if reason is not None:
-            return f"retreat: {reason}"
-    finally:
+
+    def check_pick(chain: list[FloatArray]) -> str | None:
+        q_grasp, q_pre, q_ap = chain
         scene.move_object(oid, leg.pick_pose)
+        checks = (
+            ("above the pick", q_ap, {}),
+            ("pre-grasp", q_pre, {}),
+            ("grasp", q_grasp, {"tool_ignore_objects": (oid,)}),
+        )
+        for name, q, extra in checks:
+            reason = scene.check(arm_index, q, margins=m, **extra)
+            if reason is not None:
+                return f"{name}: {reason}"
+        return None
+
+    def check_place(chain: list[FloatArray]) -> str | None:
+        q_rel, q_aplace = chain
+        scene.move_object(oid, None)
+        try:
+            reason = scene.check(arm_index, q_aplace, held=held, margins=m)
+            if reason is not None:
+                return f"above the place: {reason}"
+            reason = scene.check(
+                arm_index,
+                q_rel,
+                held=held,
+                margins=release_margins,
+                held_ignore_objects=leg.supports,
+            )
+            if reason is not None:
+                return f"release: {reason}"
+            scene.move_object(oid, leg.place_pose)
+            q_back = arm.solve_ik(retreat_pose(tool_release, cfg.retreat_m), q_rel, accept=ok)
+            if q_back is None:
+                return "retreat: no IK solution"
+            reason = scene.check(arm_index, q_back, margins=m, tool_ignore_objects=(oid,))
+            return None if reason is None else f"retreat: {reason}"
+        finally:
+            scene.move_object(oid, leg.pick_pose)
+
+    ok = upright(arm)
+    pick_stages = (
+        ("grasp", tool_grasp),
+        ("pre-grasp", tool_pre),
+        ("above the pick", tool_above_pick),
+    )
+    pick = _first_clear_chain(_branch_chains(arm, ok, q_start_rad, pick_stages), check_pick)
+    if isinstance(pick, str):
+        return pick
+    q_grasp, q_pre, q_ap = pick
+    place_stages = (("release", tool_release), ("above the place", tool_above_place))
+    place = _first_clear_chain(_branch_chains(arm, ok, q_ap, place_stages), check_place)
+    if isinstance(place, str):
+        return place
+    q_rel, q_aplace = place
     tilt = math.acos(float(np.clip(normal_pick[2], -1, 1))) + math.acos(
         float(np.clip(normal_place[2], -1, 1))
     )

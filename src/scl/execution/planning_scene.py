@@ -161,6 +161,16 @@ class PlanningScene:
     def overlapping(self, shape: str, pose: Pose, depth_m: float = 0.0015) -> list[int]:
         """Objects of the scene that a ``shape`` at ``pose`` would penetrate by more than
         ``depth_m`` (touching neighbours and supports do not count)."""
+        return [oid for oid, d in self._probe(shape, pose, 0.0).items() if d < -depth_m]
+
+    def near_objects(self, shape: str, pose: Pose, distance_m: float) -> list[int]:
+        """Objects of the scene that a ``shape`` at ``pose`` would come within ``distance_m``
+        of (touching and penetrating ones included)."""
+        return [oid for oid, d in self._probe(shape, pose, distance_m).items() if d < distance_m]
+
+    def _probe(self, shape: str, pose: Pose, distance_m: float) -> dict[int, float]:
+        """Signed distance (m, negative: penetration) from a ``shape`` at ``pose`` to each
+        scene object within ``distance_m``."""
         key = (-1, shape)
         if key not in self._held_bodies:
             body, T_oc = self._load(shape)
@@ -168,12 +178,12 @@ class PlanningScene:
             self._held_com[shape] = T_oc
         body = self._held_bodies[key]
         self._put(body, self._held_com[shape], pose.as_matrix())
-        out = []
+        out = {}
         try:
             for oid, obj in self.object_bodies.items():
-                points = self._near(body, obj, 0.0)
-                if points and min(pt[8] for pt in points) < -depth_m:
-                    out.append(oid)
+                points = self._near(body, obj, distance_m)
+                if points:
+                    out[oid] = min(pt[8] for pt in points)
         finally:
             p.resetBasePositionAndOrientation(
                 body, _HIDDEN, (0, 0, 0, 1), physicsClientId=self.client_id

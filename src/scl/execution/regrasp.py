@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 from scl.core.geometry import Pose, quat_from_axis_angle, quat_multiply
 from scl.execution.grasps import CupSite, cup_sites
 from scl.execution.legs import (
+    MAX_LINE_JUMP_RAD,
     Heights,
     Leg,
     LegConfig,
@@ -177,19 +178,45 @@ class RouteFinder:
             out.extend(sorted((g[rank] for g in groups if len(g) > rank), key=lambda c: c[0]))
         return out
 
-    def _reachable(self, q_seed: FloatArray, site: CupSite, psi: float, start: Pose, goal: Pose):
-        """Whether the arm can hold the cup on ``site`` at rotation ``psi`` both at the grasp
-        (object at ``start``) and at the release (``goal`` raised by the release height): two
-        closed-form IK solves, ~1 ms, against ~30 ms for a full :func:`solve_leg`. The score
-        of :meth:`_ranked` cannot tell which cup rotations the wrist can reach."""
+    def _promising(
+        self,
+        q_seed: FloatArray,
+        object_id: int,
+        site: CupSite,
+        psi: float,
+        start: Pose,
+        goal: Pose,
+    ) -> bool:
+        """Whether the arm can hold the cup on ``site`` at rotation ``psi`` at the release
+        (``goal`` raised by the release height) and, on some IK branch, at the grasp and the
+        pre-grasp without touching the table or a neighbour: a few closed-form IK solves and two
+        planning-scene checks, ~3 ms, against ~30 ms for a full :func:`solve_leg`. The score of
+        :meth:`_ranked` cannot tell which cup rotations the wrist reaches, nor which of them
+        put the wrist on the table beside a low side face."""
         T_ot = site.T_object_tool(psi)
         ok = upright(self.arm)
         release = goal.as_matrix()
         release[2, 3] += self.cfg.release_height_m
-        return all(
-            self.arm.solve_ik(Pose.from_matrix(T @ T_ot), q_seed, accept=ok) is not None
-            for T in (start.as_matrix(), release)
+        if self.arm.solve_ik(Pose.from_matrix(release @ T_ot), q_seed, accept=ok) is None:
+            return False
+        tool_grasp = Pose.from_matrix(start.as_matrix() @ T_ot)
+        normal = -tool_grasp.rotation_matrix[:, 2]
+        tool_pre = Pose.from_arrays(
+            tool_grasp.position_array + normal * self.cfg.pre_grasp_m,
+            tool_grasp.orientation_array,
         )
+        self.scene.move_object(object_id, start)
+        for q_grasp in self.arm.ik_solutions(tool_grasp, q_seed, accept=ok):
+            if self.scene.check(
+                self.arm_index, q_grasp, margins=self.margins, tool_ignore_objects=(object_id,)
+            ):
+                continue
+            q_pre = self.arm.solve_ik(tool_pre, q_grasp, accept=ok)
+            if q_pre is None or float(np.max(np.abs(q_pre - q_grasp))) > MAX_LINE_JUMP_RAD:
+                continue
+            if self.scene.check(self.arm_index, q_pre, margins=self.margins) is None:
+                return True
+        return False
 
     # ------------------------------------------------------------------ solving
 
@@ -246,9 +273,12 @@ class RouteFinder:
         for _, site, psi, goal in self._ranked(shape, start, start_on_table, goals, goal_on_table):
             if tried >= limit:
                 break
-            if not self._reachable(q_start, site, psi, start, goal):
+            if not self._promising(q_start, object_id, site, psi, start, goal):
                 if tried == 0:
-                    last = "no cup site and rotation the arm reaches both before and after"
+                    last = (
+                        "no cup site and rotation the arm reaches both before and after "
+                        "(clear of the table and neighbours at the grasp)"
+                    )
                 continue
             tried += 1
             leg = Leg(object_id, shape, site, psi, start, goal, goal_on_table, supports)
