@@ -108,6 +108,42 @@ def test_a_neighbour_over_the_goal_is_placed_after_the_object_it_blocks() -> Non
                 assert placed.index(b) < placed.index(a)
 
 
+def test_closed_loop_looks_once_more_when_all_work_is_done(stack_pair) -> None:
+    """A block knocked off after its own verification (here: moved by the test once the
+    structure is built) is seen by the last look and put back; without that look the arm
+    stops."""
+    import pybullet as p
+
+    from scl.execution.result import object_errors
+
+    target, initial = stack_pair
+    plan = ground_truth_plan(target, initial)
+    episode = Episode(plan, initial, target, ExecutorConfig(closed_loop=True))
+    episode._setup()
+    try:
+        episode._schedule({0: episode._arm_program(0)})
+        assert all(st == "placed" for st in episode.status.values())
+        top = plan.steps[-1].initial_object
+        body = episode.world.objects[top].body_id
+        p.resetBasePositionAndOrientation(
+            body, (0.12, 0.0, 0.0155), (0, 0, 0, 1), physicsClientId=episode.world.client_id
+        )
+        episode.world.wake(top)
+        actions = len(episode.actions)
+        assert episode._looked_since_work  # the run above ended with its last look ...
+        episode._schedule({0: episode._arm_program(0)})
+        assert len(episode.actions) == actions  # ... so nothing more is done
+        episode._looked_since_work = False  # as after any task: the next idle moment looks
+        episode._schedule({0: episode._arm_program(0)})
+        assert [a.kind for a in episode.actions[actions:]] == ["correction"]
+        dp, _, ds, _ = object_errors(
+            episode.shapes[top], episode.world.poses()[top], episode.goal[top]
+        )
+        assert dp < 0.01 and ds < 0.03
+    finally:
+        episode._close()
+
+
 def test_regrasp_via_the_table_and_the_leg_cap(roll_pair) -> None:
     """The half roll goes via the table (a re-grasp, then the place); with one leg allowed per
     task the executor stops after the put-down with a recorded reason, instead of looping."""
