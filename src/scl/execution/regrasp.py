@@ -190,8 +190,8 @@ class RouteFinder:
         """Whether the arm can hold the cup on ``site`` at rotation ``psi`` at the release
         (``goal`` raised by the release height) and, on some IK branch, at the grasp and the
         pre-grasp without touching the table or a neighbour: a few closed-form IK solves and the
-        planning-scene checks of the grasp branches until one is clear (~3 ms on the measured
-        suites), against ~30 ms for a full :func:`solve_leg`. The score of
+        planning-scene checks of the grasp branches until one is clear (a few milliseconds),
+        against ~30 ms for a full :func:`solve_leg`. The score of
         :meth:`_ranked` cannot tell which cup rotations the wrist reaches, nor which of them
         put the wrist on the table beside a low side face."""
         T_ot = site.T_object_tool(psi)
