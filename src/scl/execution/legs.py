@@ -218,6 +218,53 @@ def _first_clear_chain(chains: Iterator[list[FloatArray] | str], check) -> list[
     return first_reason or "no IK solution"
 
 
+def _check_pick_configs(
+    scene: PlanningScene,
+    arm_index: int,
+    object_id: int,
+    pick_pose: Pose,
+    margins: Margins,
+    configs: tuple[tuple[str, FloatArray], ...],
+) -> str | None:
+    """Check named configurations of a pick with the object at ``pick_pose`` (the cup may touch
+    it at the ``"grasp"``); ``None`` when all keep the margins, else the first reason."""
+    scene.move_object(object_id, pick_pose)
+    for name, q in configs:
+        extra = {"tool_ignore_objects": (object_id,)} if name == "grasp" else {}
+        reason = scene.check(arm_index, q, margins=margins, **extra)
+        if reason is not None:
+            return f"{name}: {reason}"
+    return None
+
+
+def grasp_is_clear(
+    arm: UR5eArm,
+    arm_index: int,
+    scene: PlanningScene,
+    q_seed_rad: FloatArray,
+    object_id: int,
+    pick_pose: Pose,
+    T_object_tool: FloatArray,
+    cfg: LegConfig,
+    margins: Margins,
+) -> bool:
+    """Whether some IK branch holds the cup at the grasp and, on the same branch, at the
+    pre-grasp, both keeping the margins to the table and the neighbours: the key
+    configurations :func:`solve_leg` checks first, without hover poses or the place (a cheap
+    filter for the route search)."""
+    tool_grasp = Pose.from_matrix(pick_pose.as_matrix() @ T_object_tool)
+    tool_pre = _translated(tool_grasp, -tool_grasp.rotation_matrix[:, 2] * cfg.pre_grasp_m)
+
+    def check(chain: list[FloatArray]) -> str | None:
+        q_grasp, q_pre = chain
+        configs = (("pre-grasp", q_pre), ("grasp", q_grasp))
+        return _check_pick_configs(scene, arm_index, object_id, pick_pose, margins, configs)
+
+    stages = (("grasp", tool_grasp), ("pre-grasp", tool_pre))
+    chains = _branch_chains(arm, upright(arm), q_seed_rad, stages)
+    return not isinstance(_first_clear_chain(chains, check), str)
+
+
 def solve_leg(
     arm: UR5eArm,
     arm_index: int,
@@ -274,17 +321,8 @@ def solve_leg(
 
     def check_pick(chain: list[FloatArray]) -> str | None:
         q_grasp, q_pre, q_ap = chain
-        scene.move_object(oid, leg.pick_pose)
-        checks = (
-            ("above the pick", q_ap, {}),
-            ("pre-grasp", q_pre, {}),
-            ("grasp", q_grasp, {"tool_ignore_objects": (oid,)}),
-        )
-        for name, q, extra in checks:
-            reason = scene.check(arm_index, q, margins=m, **extra)
-            if reason is not None:
-                return f"{name}: {reason}"
-        return None
+        configs = (("above the pick", q_ap), ("pre-grasp", q_pre), ("grasp", q_grasp))
+        return _check_pick_configs(scene, arm_index, oid, leg.pick_pose, m, configs)
 
     def check_place(chain: list[FloatArray]) -> str | None:
         q_rel, q_aplace = chain

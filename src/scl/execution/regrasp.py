@@ -24,12 +24,12 @@ from numpy.typing import NDArray
 from scl.core.geometry import Pose, quat_from_axis_angle, quat_multiply
 from scl.execution.grasps import CupSite, cup_sites
 from scl.execution.legs import (
-    MAX_LINE_JUMP_RAD,
     Heights,
     Leg,
     LegConfig,
     LegPlan,
     check_leg_paths,
+    grasp_is_clear,
     solve_leg,
     upright,
 )
@@ -200,24 +200,17 @@ class RouteFinder:
         release[2, 3] += self.cfg.release_height_m
         if self.arm.solve_ik(Pose.from_matrix(release @ T_ot), q_seed, accept=ok) is None:
             return False
-        tool_grasp = Pose.from_matrix(start.as_matrix() @ T_ot)
-        normal = -tool_grasp.rotation_matrix[:, 2]
-        tool_pre = Pose.from_arrays(
-            tool_grasp.position_array + normal * self.cfg.pre_grasp_m,
-            tool_grasp.orientation_array,
+        return grasp_is_clear(
+            self.arm,
+            self.arm_index,
+            self.scene,
+            q_seed,
+            object_id,
+            start,
+            T_ot,
+            self.cfg,
+            self.margins,
         )
-        self.scene.move_object(object_id, start)
-        for q_grasp in self.arm.ik_solutions(tool_grasp, q_seed, accept=ok):
-            if self.scene.check(
-                self.arm_index, q_grasp, margins=self.margins, tool_ignore_objects=(object_id,)
-            ):
-                continue
-            q_pre = self.arm.solve_ik(tool_pre, q_grasp, accept=ok)
-            if q_pre is None or float(np.max(np.abs(q_pre - q_grasp))) > MAX_LINE_JUMP_RAD:
-                continue
-            if self.scene.check(self.arm_index, q_pre, margins=self.margins) is None:
-                return True
-        return False
 
     # ------------------------------------------------------------------ solving
 
