@@ -64,6 +64,7 @@ from scl.execution.motion import (
 )
 from scl.execution.observer import Observer, OracleObserver
 from scl.execution.order import descent_blockers, place_first
+from scl.execution.parking import forward_of, parked_q
 from scl.execution.planning_scene import Held, Margins, PlanningScene
 from scl.execution.regrasp import RouteFinder, SearchConfig
 from scl.execution.result import (
@@ -90,6 +91,15 @@ TWO_ARM_BASES = (
     Pose((0.5, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)),
 )
 """Two arms facing each other across the build area."""
+TRANSPORT_FUTURE_EVERY_STEPS = 24
+"""Two arms: every how many steps the transport of a claiming arm is sampled for its place
+future (0.1 s of motion; the reservations themselves are checked every 6 steps)."""
+HOLD_REACH_M = 0.25
+HOLD_SHARES = (1.0, 0.67, 0.33, 0.0)
+HOLD_HEIGHT_M = 0.35
+HOLD_MAX_TURN_RAD = 1.2
+"""Two arms: where an arm holding an object waits for the other's place (see
+``Episode._waiting_qs``)."""
 
 
 def ready_q(base: Pose, spec: UR5eSpec) -> np.ndarray:
@@ -370,7 +380,7 @@ class Episode:
         self.grippers: list[SuctionGripper] = []
         self.ready_qs: list[np.ndarray] = []
         for base in cfg.bases():
-            self.ready_qs.append(ready_q(base, spec))
+            self.ready_qs.append(ready_q(base, spec) if cfg.arms == 1 else parked_q(base, spec))
             arm = UR5eArm(
                 self.world.client_id,
                 base,
@@ -821,11 +831,14 @@ class Episode:
 
     # ================================================================== one task
 
-    def _sync_scene(self, i: int) -> tuple[dict[int, Pose], dict[int, str]]:
-        """Believed poses (minus held objects, plus the other arms' current goals as ghosts)."""
+    def _sync_scene(self, i: int, ghosts: bool = True) -> tuple[dict[int, Pose], dict[int, str]]:
+        """Believed poses (minus held objects, plus — with ``ghosts`` — the other arms' current
+        goals)."""
         poses = {oid: pose for oid, pose in self.belief.items() if not self._held_by_any(oid)}
         shapes = dict(self.shapes)
         for j, goals in self.active_goals.items():
+            if not ghosts:
+                break
             oid = self.active[j]
             if j == i or oid is None:
                 continue
@@ -869,25 +882,59 @@ class Episode:
             yield from self._go_ready(i)
 
     def _go_ready(self, i: int, stop=None) -> Generator[None, None, None]:
-        """Two arms: back to the start configuration on the arm's own side (after a task, or
-        holding an object while waiting for a place claim), so that the arm never parks in the
-        other's way (two parked arms could otherwise each wait for the other until
-        ``max_wait_s``). Skipped when the joint move would touch the believed scene."""
+        """Two arms: out of the other arm's way — to the parked configuration after a task, or,
+        holding an object while another arm's place claim is in the way, to a waiting pose
+        (:meth:`_waiting_qs`) that keeps clear of where the claiming arm will go. Skipped when
+        no such joint move keeps clear of the believed scene. The other arms' goals are not in
+        the scene here (their objects are in their reservations until placed)."""
         arm = self.arms[i]
         q_now = arm.joint_positions()
-        if float(np.max(np.abs(q_now - self.ready_qs[i]))) < 1e-3:
-            return
-        self._sync_scene(i)
-        home = joint_trajectory(arm, q_now, self.ready_qs[i], self.cfg.leg.joint_speed_rad_s)
-        reason = check_trajectory(
-            self.scene, i, home, self.cfg.leg.check_every_steps, self.cfg.margins, self._held(i)
-        )
-        if reason is not None:
-            self.events.append(f"t={self._now_s():.2f}s arm {i}: stays (way home: {reason})")
-            return
-        out = yield from self._move(i, home, stop)
-        if not out.success:
-            self.events.append(f"t={self._now_s():.2f}s arm {i}: way home: {out.reason}")
+        held = self._held(i)
+        self._sync_scene(i, ghosts=False)
+        reason = "no waiting pose"
+        for q_wait in self._waiting_qs(i):
+            if float(np.max(np.abs(q_now - q_wait))) < 1e-3:
+                return
+            home = joint_trajectory(arm, q_now, q_wait, self.cfg.leg.joint_speed_rad_s)
+            reason = check_trajectory(
+                self.scene, i, home, self.cfg.leg.check_every_steps, self.cfg.margins, held
+            )
+            if (
+                reason is None
+                and held is not None
+                and not self._clear_of_place_futures(i, home, held)
+            ):
+                reason = "in the way of the arm placing"
+            if reason is None:
+                out = yield from self._move(i, home, stop)
+                if not out.success:
+                    self.events.append(f"t={self._now_s():.2f}s arm {i}: way home: {out.reason}")
+                return
+        self.events.append(f"t={self._now_s():.2f}s arm {i}: stays (way home: {reason})")
+
+    def _waiting_qs(self, i: int) -> list[np.ndarray]:
+        """Where arm ``i`` may wait, best first: its parked configuration; or — holding an
+        object — high up on the way from where it is to ``HOLD_REACH_M`` in front of its base,
+        with the tool turned as it is now, furthest first, each reached with no joint turning
+        more than ``HOLD_MAX_TURN_RAD`` (a swing of the shoulder and wrist with the object
+        flings it off the cup)."""
+        if self.holding[i] is None:
+            return [self.ready_qs[i]]
+        arm = self.arms[i]
+        q_now = arm.joint_positions()
+        base = arm.base_pose
+        tool = arm.tool_pose()
+        line = base.position_array + HOLD_REACH_M * forward_of(base)
+        out = []
+        for share in HOLD_SHARES:
+            position = tool.position_array + share * (line - tool.position_array)
+            position[2] = max(HOLD_HEIGHT_M, float(tool.position[2]))
+            q = arm.solve_ik(
+                Pose.from_arrays(position, tool.orientation_array), q_now, accept=upright(arm)
+            )
+            if q is not None and float(np.max(np.abs(q - q_now))) <= HOLD_MAX_TURN_RAD:
+                out.append(q)
+        return out
 
     def _give_up_or_retry(self, oid: int, reason: str) -> None:
         self.retries[oid] = self.retries.get(oid, 0) + 1
@@ -1227,16 +1274,25 @@ class Episode:
                 q_above = plan.q_above_place
                 tool_release = plan.tool_release
             self.carrying[i] = True
-            if len(self.arms) > 1 and self.cfg.place_claims:
+            claims = len(self.arms) > 1 and self.cfg.place_claims
+            if claims:
                 yield from self._claim_place(i, leg.place_pose.position_array[:2], lost)
-                self.place_future[i] = self._place_future(i, q_above, tool_release, hover_place)
             transport = joint_trajectory(arm, arm.joint_positions(), q_above, cfg.joint_speed_rad_s)
+            if claims:
+                # Until the transport is done, an arm waiting for this claim keeps clear of
+                # its way too.
+                held = self._held(i)
+                way = [(q, held) for q in transport.q_rad[::TRANSPORT_FUTURE_EVERY_STEPS]]
+                future = self._place_future(i, q_above, tool_release, hover_place)
+                self.place_future[i] = way + future
             if (
                 self.faults.grip_loss_probability > 0
                 and self.rng.random() < self.faults.grip_loss_probability
             ):
                 self._drop_at[i] = self.tick + int(self.rng.integers(1, max(2, len(transport))))
             out = yield from self._move(i, transport, lost)
+            if claims:
+                self.place_future[i] = future
             if not out.success or not grip.holding():
                 grip.release()
                 return fail(

@@ -1,0 +1,73 @@
+"""Two arms: where an arm waits between its tasks, out of the other arm's way.
+
+Two arms facing each other across the build area share the space between their bases; an arm
+that waits there (between tasks, or holding an object while the other places) blocks the other
+one's approaches. The parked configuration is the cup pointing down in front of the base, the
+candidate (of a few reaches and cup headings) whose links stay furthest back from the build
+area, measured on the links' bounding boxes in a private PyBullet client.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pybullet as p
+
+from scl.core.geometry import Pose, quat_multiply, yaw_quat
+from scl.execution.legs import upright
+from scl.sim.robot.arm import HOME_Q_RAD, UR5eArm
+from scl.sim.robot.ur5e_model import UR5eSpec
+
+PARK_REACHES_M = (0.10, 0.15, 0.20)
+"""Horizontal distances of the cup from the base (towards the build area) that are tried."""
+PARK_HEIGHT_M = 0.3
+PARK_HEADINGS_RAD = (0.0, math.pi / 2, math.pi, -math.pi / 2)
+"""Cup headings tried, relative to the direction from the base to the build area."""
+
+
+def forward_of(base: Pose) -> np.ndarray:
+    """Unit horizontal direction from the base towards the build area (the DH chain stretches
+    along the base's −x axis at zero joint angles)."""
+    return base.rotation_matrix @ np.array([-1.0, 0.0, 0.0])
+
+
+def reach_m(arm: UR5eArm, client_id: int) -> float:
+    """How far the arm's links reach past its base towards the build area (m), over the
+    corners of every link's bounding box in its present configuration."""
+    forward = forward_of(arm.base_pose)
+    base = arm.base_pose.position_array
+    out = -math.inf
+    for link in range(-1, p.getNumJoints(arm.body_id, physicsClientId=client_id)):
+        lo, hi = (np.asarray(v) for v in p.getAABB(arm.body_id, link, physicsClientId=client_id))
+        # The box's furthest corner along ``forward``: per axis the bound on that side.
+        corner = np.where(forward >= 0.0, hi, lo)
+        out = max(out, float((corner - base) @ forward))
+    return out
+
+
+def parked_q(base: Pose, spec: UR5eSpec) -> np.ndarray:
+    """The waiting configuration of an arm at ``base`` (see the module docstring)."""
+    client = p.connect(p.DIRECT)
+    try:
+        arm = UR5eArm(client, base, spec=spec)
+        forward = forward_of(base)
+        yaw0 = math.atan2(forward[1], forward[0])
+        accept = upright(arm)
+        best: tuple[float, np.ndarray] | None = None
+        for reach in PARK_REACHES_M:
+            position = base.position_array + reach * forward + np.array([0.0, 0.0, PARK_HEIGHT_M])
+            for heading in PARK_HEADINGS_RAD:
+                down = quat_multiply(yaw_quat(yaw0 + heading), [1.0, 0.0, 0.0, 0.0])
+                q = arm.solve_ik(Pose.from_arrays(position, down), HOME_Q_RAD, accept=accept)
+                if q is None:
+                    continue
+                arm.set_joint_positions(q)
+                extent = reach_m(arm, client)
+                if best is None or extent < best[0] - 1e-3:
+                    best = (extent, q)
+        if best is None:
+            raise ValueError(f"no parking configuration for a base at {base.position}")
+        return best[1]
+    finally:
+        p.disconnect(physicsClientId=client)
