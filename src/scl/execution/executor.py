@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Generator, Mapping, Sequence
+from collections.abc import Callable, Generator, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -94,6 +94,9 @@ TWO_ARM_BASES = (
 TRANSPORT_FUTURE_EVERY_STEPS = 24
 """Two arms: every how many steps the transport of a claiming arm is sampled for its place
 future (0.1 s of motion; the reservations themselves are checked every 6 steps)."""
+ESCAPES_M = ((0.0, 0.1), (0.0, 0.2), (0.1, 0.0), (0.1, 0.1))
+"""Two arms: (back towards the base, up) moves of the tool an arm whose way home is blocked may
+make instead (``Episode._escapes``)."""
 HOLD_REACH_M = 0.25
 HOLD_SHARES = (1.0, 0.67, 0.33, 0.0)
 HOLD_HEIGHT_M = 0.35
@@ -184,10 +187,19 @@ class ExecutorConfig:
     rest_timeout_s: float = 1.5
     rest_speed_m_s: float = 2e-3
     arm_clearance_m: float = 0.03
+    arm_escape_clearance_m: float = 0.005
+    mutual_wait_s: float = 3.0
+    """Two arms: the clearance a trajectory keeps instead of ``arm_clearance_m`` when the arms
+    already stand closer than that (see ``Episode._reserve``), or when both arms have waited
+    ``mutual_wait_s`` for each other (see ``Episode._move``)."""
     reservation_every_steps: int = 6
     task_spacing_m: float = 0.15
     """Two arms: a task's pick keeps this far (horizontally) from the other arm's current pick
     and place, and its place from the other's pick."""
+    park_after_every_task: bool = False
+    """Two arms: go to the parked configuration after every task (``True``), or — the
+    default — only when the arm has nothing to do next or its task did not get done; an arm
+    with a next task goes straight from its place to its next pick."""
     place_claims: bool = True
     """Two arms: before carrying an object to its place an arm claims the place (until its
     task ends); no other arm carries to a place within ``task_spacing_m`` of a claimed one, it
@@ -432,6 +444,8 @@ class Episode:
         self.carrying: dict[int, bool] = {i: False for i in range(len(self.arms))}
         """Arm → whether its task is past the lift (its pick spot is free again)."""
         self.wait_s = {i: 0.0 for i in range(len(self.arms))}
+        self.waiting: dict[int, bool] = {i: False for i in range(len(self.arms))}
+        """Two arms: arm → whether it is waiting now for a reservation."""
         self.holding: dict[int, tuple[int, np.ndarray] | None] = {
             i: None for i in range(len(self.arms))
         }
@@ -823,6 +837,8 @@ class Episode:
                 if not self._work_left() or (not others_busy and idle > 2):
                     return
                 idle += 1 if not others_busy else 0
+                if len(self.arms) > 1:
+                    yield from self._go_ready(i)
                 yield from wait(arm, 0.1)
                 continue
             idle = 0
@@ -878,7 +894,8 @@ class Episode:
             self.carrying[i] = False
             if oid in self.status and self.status[oid] == "active":
                 self.status[oid] = was if was != "active" else "todo"
-        if len(self.arms) > 1:
+        done = self.status.get(oid) == "placed" or task.kind == "clear"
+        if len(self.arms) > 1 and (self.cfg.park_after_every_task or not done):
             yield from self._go_ready(i)
 
     def _go_ready(self, i: int, stop=None) -> Generator[None, None, None]:
@@ -890,9 +907,12 @@ class Episode:
         arm = self.arms[i]
         q_now = arm.joint_positions()
         held = self._held(i)
+        waiting_qs = self._waiting_qs(i)
+        if any(float(np.max(np.abs(q_now - q))) < 1e-3 for q in waiting_qs[:1]):
+            return
         self._sync_scene(i, ghosts=False)
         reason = "no waiting pose"
-        for q_wait in self._waiting_qs(i):
+        for q_wait in waiting_qs:
             if float(np.max(np.abs(q_now - q_wait))) < 1e-3:
                 return
             home = joint_trajectory(arm, q_now, q_wait, self.cfg.leg.joint_speed_rad_s)
@@ -906,11 +926,53 @@ class Episode:
             ):
                 reason = "in the way of the arm placing"
             if reason is None:
-                out = yield from self._move(i, home, stop)
+                out = yield from self._move(i, home, stop, detours=lambda: self._escapes(i))
                 if not out.success:
                     self.events.append(f"t={self._now_s():.2f}s arm {i}: way home: {out.reason}")
                 return
         self.events.append(f"t={self._now_s():.2f}s arm {i}: stays (way home: {reason})")
+
+    def _detours(self, i: int, q_goal: np.ndarray) -> Iterator[Trajectory]:
+        """Two arms: joint moves from where arm ``i`` is to ``q_goal`` through one of its
+        waiting poses (:meth:`_waiting_qs`, up and back towards its own base), each clear of
+        the believed scene — ways round the other arm for a transport it blocks."""
+        if len(self.arms) < 2:
+            return
+        arm, cfg = self.arms[i], self.cfg.leg
+        held = self._held(i)
+        q_now = arm.joint_positions()
+        for q_mid in self._waiting_qs(i):
+            a = joint_trajectory(arm, q_now, q_mid, cfg.joint_speed_rad_s)
+            b = joint_trajectory(arm, q_mid, q_goal, cfg.joint_speed_rad_s)
+            way = Trajectory(
+                np.concatenate([a.q_rad, b.q_rad[1:]]), np.concatenate([a.qd_rad_s, b.qd_rad_s[1:]])
+            )
+            self._sync_scene(i)
+            if check_trajectory(self.scene, i, way, cfg.check_every_steps, self.cfg.margins, held):
+                continue
+            yield way
+
+    def _escapes(self, i: int) -> Iterator[Trajectory]:
+        """Straight moves of the tool from where arm ``i`` is, up or back towards its base
+        (``ESCAPES_M``), each clear of the believed scene: when the way home is blocked by
+        the other arm, which waits for this one to move, one of them may let it pass (the arm
+        goes home from there later)."""
+        arm, cfg = self.arms[i], self.cfg.leg
+        tool = arm.tool_pose()
+        forward = forward_of(arm.base_pose)
+        for back, rise in ESCAPES_M:
+            offset = -back * forward + np.array([0.0, 0.0, rise])
+            up = linear_trajectory(
+                arm, arm.joint_positions(), _translated(tool, offset), cfg.lift_speed_m_s
+            )
+            if isinstance(up, str):
+                continue
+            self._sync_scene(i, ghosts=False)
+            if check_trajectory(
+                self.scene, i, up, cfg.check_every_steps, self.cfg.margins, self._held(i)
+            ):
+                continue
+            yield up
 
     def _waiting_qs(self, i: int) -> list[np.ndarray]:
         """Where arm ``i`` may wait, best first: its parked configuration; or — holding an
@@ -1118,9 +1180,16 @@ class Episode:
         h = self.holding[i]
         return None if h is None else Held(self.shapes[h[0]], h[1])
 
-    def _reserve(self, i: int, traj: Trajectory, avoid_place_futures: bool = False) -> bool:
-        """Two arms: commit ``traj`` if it keeps clear of the other arm's commitment (and, with
-        ``avoid_place_futures``, of where arms with a place claim will be)."""
+    def _reserve(
+        self,
+        i: int,
+        traj: Trajectory,
+        avoid_place_futures: bool = False,
+        clearance_m: float | None = None,
+    ) -> bool:
+        """Two arms: commit ``traj`` if it keeps clear of the other arm's commitment by
+        ``clearance_m`` (default ``arm_clearance_m``) and, with ``avoid_place_futures``, of
+        where arms with a place claim will be."""
         held = self._held(i)
         if len(self.arms) > 1:
             t0 = self.tick
@@ -1128,14 +1197,18 @@ class Episode:
             for j, commit in self.commits.items():
                 if j == i:
                     continue
+                helds = {i: held, j: commit.held}
+                margin = self.cfg.arm_clearance_m if clearance_m is None else clearance_m
+                if not self.scene.arms_clear({i: traj.q_rad[0], j: commit.q_at(t0)}, helds, margin):
+                    # Already closer than the clearance (tracking error at the end of the last
+                    # moves): nothing could move any more; keep the escape clearance instead.
+                    margin = min(margin, self.cfg.arm_escape_clearance_m)
                 horizon = max(len(traj), commit.start_tick + len(commit.trajectory) - t0)
                 ks = [*range(0, horizon, every), horizon - 1]
                 for k in ks:
                     qi = traj.q_rad[min(k, len(traj) - 1)]
                     qj = commit.q_at(t0 + k)
-                    if not self.scene.arms_clear(
-                        {i: qi, j: qj}, {i: held, j: commit.held}, self.cfg.arm_clearance_m
-                    ):
+                    if not self.scene.arms_clear({i: qi, j: qj}, helds, margin):
                         return False
             if avoid_place_futures and not self._clear_of_place_futures(i, traj, held):
                 return False
@@ -1147,17 +1220,49 @@ class Episode:
         self.commits[i] = _Commit(self.tick, Trajectory(q[None], np.zeros((1, 6))), self._held(i))
 
     def _move(
-        self, i: int, traj: Trajectory | str, stop=None, may_give_way: bool = False
+        self,
+        i: int,
+        traj: Trajectory | str,
+        stop=None,
+        may_give_way: bool = False,
+        detours: Callable[[], Iterator[Trajectory]] | None = None,
     ) -> Generator[None, None, MotionOutcome]:
+        """Follow ``traj`` once it can be reserved against the other arms (see ``_reserve``).
+        While it waits: with ``may_give_way``, an approach gives up for an arm that placing
+        (``GAVE_WAY``); with ``detours``, after ``give_way_after_s`` and then every second, the
+        first other trajectory to the same end that can be reserved is taken instead."""
         if isinstance(traj, str):
             return MotionOutcome(False, traj, 0)
         arm = self.arms[i]
         waited = 0.0
+        next_detour = self.cfg.give_way_after_s
         while not self._reserve(i, traj, avoid_place_futures=may_give_way):
+            self.waiting[i] = True
             yield from wait(arm, 0.05)
             waited += 0.05
+            self.waiting[i] = False
+            if (
+                waited >= self.cfg.mutual_wait_s
+                and any(self.waiting.get(j) for j in self.commits if j != i)
+                and self._reserve(i, traj, clearance_m=self.cfg.arm_escape_clearance_m)
+            ):
+                # Both arms wait for each other: one moves with the escape clearance.
+                self.events.append(
+                    f"t={self._now_s():.2f}s arm {i} moved closer to the other arm "
+                    f"after {waited:.2f} s of waiting for each other"
+                )
+                break
             if waited > self.cfg.max_wait_s:
                 return MotionOutcome(False, "waited too long for the other arm", 0)
+            if detours is not None and waited >= next_detour:
+                next_detour += 1.0
+                detour = next((d for d in detours() if self._reserve(i, d)), None)
+                if detour is not None:
+                    self.events.append(
+                        f"t={self._now_s():.2f}s arm {i} took a detour after {waited:.2f} s"
+                    )
+                    traj = detour
+                    break
             if (
                 may_give_way
                 and waited >= self.cfg.give_way_after_s
@@ -1290,7 +1395,9 @@ class Episode:
                 and self.rng.random() < self.faults.grip_loss_probability
             ):
                 self._drop_at[i] = self.tick + int(self.rng.integers(1, max(2, len(transport))))
-            out = yield from self._move(i, transport, lost)
+            out = yield from self._move(
+                i, transport, lost, detours=lambda: self._detours(i, q_above)
+            )
             if claims:
                 self.place_future[i] = future
             if not out.success or not grip.holding():
