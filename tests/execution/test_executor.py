@@ -203,6 +203,32 @@ def test_two_arms_work_at_the_same_time(two_towers_pair) -> None:
     assert ideal_two_arm_ratio([s.level for s in plan.steps]) == 0.5
 
 
+def test_two_arms_build_a_generated_scene_faster_than_one() -> None:
+    """The two-arm suite's scene 1 (seed 7, 9 objects, 3 levels): before the parking
+    configuration (an idle arm stood with its wrist 0.13 m from the build area's centre, in
+    the other's approaches) two arms took 0.92 of one arm's time; now ≈ 0.69."""
+    target, initial = _generated_open_scene(1)
+    plan = ground_truth_plan(target, initial)
+    one = execute_plan(plan, initial, target)
+    two = execute_plan(plan, initial, target, ExecutorConfig(arms=2))
+    assert one.success and two.success, two.events
+    assert {a.arm for a in two.actions} == {0, 1}
+    assert two.sim_time_s < 0.8 * one.sim_time_s
+    assert two.faults["unintended_contacts"] == 0
+
+
+def test_two_arms_waiting_for_each_other_get_out_of_it() -> None:
+    """The two-arm suite's scene 9 (seed 7): one arm gives way above its pick next to the
+    other's lowering path; each then waits for the other (the way home of one crosses the
+    other's wrist, the other's lowering the first one's). Before the escape moves the lowering
+    waited 40 s and failed; now the arm waiting to go home moves up or back first."""
+    target, initial = _generated_open_scene(9)
+    two = execute_plan(ground_truth_plan(target, initial), initial, target, ExecutorConfig(arms=2))
+    assert two.success, two.events
+    assert any("took a detour" in e for e in two.events), two.events
+    assert not any("waited too long" in e for e in two.events), two.events
+
+
 def test_two_arms_take_turns_at_nearby_places() -> None:
     """Places 4 cm apart: the arm that lifts second waits with its cube at its start
     configuration until the first has placed (a place claim), then places; both succeed."""

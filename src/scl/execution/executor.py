@@ -391,8 +391,12 @@ class Episode:
         self.arms: list[UR5eArm] = []
         self.grippers: list[SuctionGripper] = []
         self.ready_qs: list[np.ndarray] = []
+        work_xy = [o.pose.position[:2] for o in self.initial.objects]
+        work_xy += [s.place_pose.position[:2] for s in self.plan.steps]
         for base in cfg.bases():
-            self.ready_qs.append(ready_q(base, spec) if cfg.arms == 1 else parked_q(base, spec))
+            self.ready_qs.append(
+                ready_q(base, spec) if cfg.arms == 1 else parked_q(base, spec, work_xy)
+            )
             arm = UR5eArm(
                 self.world.client_id,
                 base,
@@ -933,17 +937,20 @@ class Episode:
         self.events.append(f"t={self._now_s():.2f}s arm {i}: stays (way home: {reason})")
 
     def _detours(self, i: int, q_goal: np.ndarray) -> Iterator[Trajectory]:
-        """Two arms: joint moves from where arm ``i`` is to ``q_goal`` through one of its
-        waiting poses (:meth:`_waiting_qs`, up and back towards its own base), each clear of
-        the believed scene — ways round the other arm for a transport it blocks."""
+        """Two arms: moves from where arm ``i`` is to ``q_goal`` through one of its waiting
+        poses (:meth:`_waiting_qs`) or after a straight move up or back (:meth:`_escapes`),
+        each clear of the believed scene — ways round the other arm for a transport it
+        blocks."""
         if len(self.arms) < 2:
             return
         arm, cfg = self.arms[i], self.cfg.leg
         held = self._held(i)
         q_now = arm.joint_positions()
-        for q_mid in self._waiting_qs(i):
-            a = joint_trajectory(arm, q_now, q_mid, cfg.joint_speed_rad_s)
-            b = joint_trajectory(arm, q_mid, q_goal, cfg.joint_speed_rad_s)
+        firsts = [
+            joint_trajectory(arm, q_now, q, cfg.joint_speed_rad_s) for q in self._waiting_qs(i)
+        ]
+        for a in [*firsts, *self._escapes(i)]:
+            b = joint_trajectory(arm, a.final_q_rad, q_goal, cfg.joint_speed_rad_s)
             way = Trajectory(
                 np.concatenate([a.q_rad, b.q_rad[1:]]), np.concatenate([a.qd_rad_s, b.qd_rad_s[1:]])
             )

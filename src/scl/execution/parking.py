@@ -3,8 +3,9 @@
 Two arms facing each other across the build area share the space between their bases; an arm
 that waits there (between tasks, or holding an object while the other places) blocks the other
 one's approaches. The parked configuration is the cup pointing down in front of the base, the
-candidate (of a few reaches and cup headings) whose links stay furthest back from the build
-area, measured on the links' bounding boxes in a private PyBullet client.
+candidate (of a few reaches and cup headings) whose links keep furthest (horizontally) from
+every point the arms work at — the objects where they lie and their goals — measured on the
+links' bounding boxes in a private PyBullet client.
 """
 
 from __future__ import annotations
@@ -38,16 +39,35 @@ def reach_m(arm: UR5eArm, client_id: int) -> float:
     forward = forward_of(arm.base_pose)
     base = arm.base_pose.position_array
     out = -math.inf
-    for link in range(-1, p.getNumJoints(arm.body_id, physicsClientId=client_id)):
-        lo, hi = (np.asarray(v) for v in p.getAABB(arm.body_id, link, physicsClientId=client_id))
+    for lo, hi in _link_boxes(arm, client_id):
         # The box's furthest corner along ``forward``: per axis the bound on that side.
         corner = np.where(forward >= 0.0, hi, lo)
         out = max(out, float((corner - base) @ forward))
     return out
 
 
-def parked_q(base: Pose, spec: UR5eSpec) -> np.ndarray:
-    """The waiting configuration of an arm at ``base`` (see the module docstring)."""
+def clearance_m(arm: UR5eArm, client_id: int, work_xy: np.ndarray) -> float:
+    """The smallest horizontal distance (m) from any point of ``work_xy`` (K, 2) to the
+    bounding box of any of the arm's links in its present configuration."""
+    out = math.inf
+    for lo, hi in _link_boxes(arm, client_id):
+        gap = np.maximum(np.maximum(lo[:2] - work_xy, work_xy - hi[:2]), 0.0)
+        out = min(out, float(np.min(np.linalg.norm(gap, axis=1))))
+    return out
+
+
+def _link_boxes(arm: UR5eArm, client_id: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    links = range(-1, p.getNumJoints(arm.body_id, physicsClientId=client_id))
+    return [
+        tuple(np.asarray(v) for v in p.getAABB(arm.body_id, k, physicsClientId=client_id))
+        for k in links
+    ]
+
+
+def parked_q(base: Pose, spec: UR5eSpec, work_xy) -> np.ndarray:
+    """The waiting configuration of an arm at ``base`` (see the module docstring);
+    ``work_xy`` (K, 2): where the arms will work (m, world)."""
+    work_xy = np.asarray(work_xy, dtype=np.float64).reshape(-1, 2)
     client = p.connect(p.DIRECT)
     try:
         arm = UR5eArm(client, base, spec=spec)
@@ -63,9 +83,9 @@ def parked_q(base: Pose, spec: UR5eSpec) -> np.ndarray:
                 if q is None:
                     continue
                 arm.set_joint_positions(q)
-                extent = reach_m(arm, client)
-                if best is None or extent < best[0] - 1e-3:
-                    best = (extent, q)
+                gap = clearance_m(arm, client, work_xy)
+                if best is None or gap > best[0] + 1e-3:
+                    best = (gap, q)
         if best is None:
             raise ValueError(f"no parking configuration for a base at {base.position}")
         return best[1]
