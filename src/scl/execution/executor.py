@@ -912,7 +912,7 @@ class Episode:
         q_now = arm.joint_positions()
         held = self._held(i)
         waiting_qs = self._waiting_qs(i)
-        if any(float(np.max(np.abs(q_now - q))) < 1e-3 for q in waiting_qs[:1]):
+        if waiting_qs and float(np.max(np.abs(q_now - waiting_qs[0]))) < 1e-3:
             return
         self._sync_scene(i, ghosts=False)
         reason = "no waiting pose"
@@ -1235,7 +1235,7 @@ class Episode:
         detours: Callable[[], Iterator[Trajectory]] | None = None,
     ) -> Generator[None, None, MotionOutcome]:
         """Follow ``traj`` once it can be reserved against the other arms (see ``_reserve``).
-        While it waits: with ``may_give_way``, an approach gives up for an arm that placing
+        While it waits: with ``may_give_way``, an approach gives up for an arm that is placing
         (``GAVE_WAY``); with ``detours``, after ``give_way_after_s`` and then every second, the
         first other trajectory to the same end that can be reserved is taken instead."""
         if isinstance(traj, str):
