@@ -205,6 +205,8 @@ class ExecutorConfig:
     task ends); no other arm carries to a place within ``task_spacing_m`` of a claimed one, it
     waits with its object at its start configuration instead. The other arm picks its next
     object meanwhile. Without claims concurrent tasks keep their places apart from the start."""
+    max_hand_overs: int = 2
+    """Two arms: how often one leg's place claim may be handed over (``Episode._move``)."""
     max_wait_s: float = 40.0
     give_way_after_s: float = 1.0
     """Two arms: an empty-handed arm that has waited this long to approach its pick while the
@@ -269,6 +271,7 @@ class _LegOutcome:
 
 
 GAVE_WAY = "gave way to the arm placing"
+HANDED_OVER = "handed the place claim to the arm waiting for it"
 
 
 def _translated(pose: Pose, offset) -> Pose:
@@ -448,6 +451,8 @@ class Episode:
         self.carrying: dict[int, bool] = {i: False for i in range(len(self.arms))}
         """Arm → whether its task is past the lift (its pick spot is free again)."""
         self.wait_s = {i: 0.0 for i in range(len(self.arms))}
+        self.claim_wanted: dict[int, np.ndarray] = {}
+        """Two arms: arm waiting for a place claim → the (x, y) of its place."""
         self.waiting: dict[int, bool] = {i: False for i in range(len(self.arms))}
         """Two arms: arm → whether it is waiting now for a reservation."""
         self.holding: dict[int, tuple[int, np.ndarray] | None] = {
@@ -1233,11 +1238,14 @@ class Episode:
         stop=None,
         may_give_way: bool = False,
         detours: Callable[[], Iterator[Trajectory]] | None = None,
+        hand_over: bool = False,
     ) -> Generator[None, None, MotionOutcome]:
         """Follow ``traj`` once it can be reserved against the other arms (see ``_reserve``).
         While it waits: with ``may_give_way``, an approach gives up for an arm that is placing
         (``GAVE_WAY``); with ``detours``, after ``give_way_after_s`` and then every second, the
-        first other trajectory to the same end that can be reserved is taken instead."""
+        first other trajectory to the same end that can be reserved is taken instead; with
+        ``hand_over``, after ``give_way_after_s`` it gives up (``HANDED_OVER``) while another
+        arm waits for this one's place claim."""
         if isinstance(traj, str):
             return MotionOutcome(False, traj, 0)
         arm = self.arms[i]
@@ -1270,6 +1278,12 @@ class Episode:
                     )
                     traj = detour
                     break
+            if (
+                hand_over
+                and waited >= self.cfg.give_way_after_s
+                and any(j != i for j in self.claim_wanted)
+            ):
+                return MotionOutcome(False, HANDED_OVER, 0)
             if (
                 may_give_way
                 and waited >= self.cfg.give_way_after_s
@@ -1387,24 +1401,40 @@ class Episode:
                 tool_release = plan.tool_release
             self.carrying[i] = True
             claims = len(self.arms) > 1 and self.cfg.place_claims
-            if claims:
-                yield from self._claim_place(i, leg.place_pose.position_array[:2], lost)
-            transport = joint_trajectory(arm, arm.joint_positions(), q_above, cfg.joint_speed_rad_s)
-            if claims:
-                # Until the transport is done, an arm waiting for this claim keeps clear of
-                # its way too.
-                held = self._held(i)
-                way = [(q, held) for q in transport.q_rad[::TRANSPORT_FUTURE_EVERY_STEPS]]
-                future = self._place_future(i, q_above, tool_release, hover_place)
-                self.place_future[i] = way + future
-            if (
-                self.faults.grip_loss_probability > 0
-                and self.rng.random() < self.faults.grip_loss_probability
-            ):
-                self._drop_at[i] = self.tick + int(self.rng.integers(1, max(2, len(transport))))
-            out = yield from self._move(
-                i, transport, lost, detours=lambda: self._detours(i, q_above)
-            )
+            place_xy = leg.place_pose.position_array[:2]
+            for attempt in range(self.cfg.max_hand_overs + 1):
+                if claims:
+                    yield from self._claim_place(i, place_xy, lost)
+                transport = joint_trajectory(
+                    arm, arm.joint_positions(), q_above, cfg.joint_speed_rad_s
+                )
+                if claims:
+                    # Until the transport is done, an arm waiting for this claim keeps clear of
+                    # its way too.
+                    held = self._held(i)
+                    way = [(q, held) for q in transport.q_rad[::TRANSPORT_FUTURE_EVERY_STEPS]]
+                    future = self._place_future(i, q_above, tool_release, hover_place)
+                    self.place_future[i] = way + future
+                if attempt == 0:
+                    if (
+                        self.faults.grip_loss_probability > 0
+                        and self.rng.random() < self.faults.grip_loss_probability
+                    ):
+                        self._drop_at[i] = self.tick + int(
+                            self.rng.integers(1, max(2, len(transport)))
+                        )
+                elif i in self._drop_at:
+                    self._drop_at[i] = self.tick + int(self.rng.integers(1, max(2, len(transport))))
+                out = yield from self._move(
+                    i,
+                    transport,
+                    lost,
+                    detours=lambda: self._detours(i, q_above),
+                    hand_over=claims and attempt < self.cfg.max_hand_overs,
+                )
+                if out.reason != HANDED_OVER:
+                    break
+                self._hand_over_claim(i)
             if claims:
                 self.place_future[i] = future
             if not out.success or not grip.holding():
@@ -1456,6 +1486,15 @@ class Episode:
             self.events.append(f"arm {i}: retreat after placing object {oid}: {out.reason}")
         return _LegOutcome(True, True, False, "placed")
 
+    def _hand_over_claim(self, i: int) -> None:
+        """Arm ``i``'s transport waits for an arm that waits for ``i``'s claim: the claim goes
+        to that arm (``i`` then waits for it in turn)."""
+        j = next(j for j in self.claim_wanted if j != i)
+        self.placing.pop(i, None)
+        self.place_future.pop(i, None)
+        self.placing[j] = self.claim_wanted[j]
+        self.events.append(f"t={self._now_s():.2f}s arm {i} handed its place claim to arm {j}")
+
     def _claim_place(self, i: int, xy: np.ndarray, stop) -> Generator[None, None, None]:
         """Claim the place at ``xy``; while another arm's claim lies within ``task_spacing_m``,
         wait with the object at this arm's start configuration, out of the other's way (when
@@ -1470,11 +1509,15 @@ class Episode:
             )
 
         if not free():
-            yield from self._go_ready(i, stop)
-            waited = 0.0
-            while not free():
-                yield from wait(self.arms[i], 0.05)
-                waited += 0.05
+            self.claim_wanted[i] = np.asarray(xy, dtype=np.float64)
+            try:
+                yield from self._go_ready(i, stop)
+                waited = 0.0
+                while not free():
+                    yield from wait(self.arms[i], 0.05)
+                    waited += 0.05
+            finally:
+                self.claim_wanted.pop(i, None)
             self.wait_s[i] += waited
             self.events.append(f"t={self._now_s():.2f}s arm {i} waited {waited:.2f} s to place")
         self.placing[i] = np.asarray(xy, dtype=np.float64)
