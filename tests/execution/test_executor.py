@@ -229,6 +229,17 @@ def test_two_arms_waiting_for_each_other_get_out_of_it() -> None:
     assert not any("waited too long" in e for e in two.events), two.events
 
 
+def test_a_blocked_transport_hands_its_place_claim_over() -> None:
+    """The two-arm suite's scene 44 (seed 7): an arm waits with its object for the other's
+    place claim where no waiting pose keeps clear of the other's transport, which then waits
+    for it. Before the hand-over the transport waited 40 s and failed (3 objects not placed);
+    now the claim goes to the waiting arm, which places first."""
+    target, initial = _generated_open_scene(44)
+    two = execute_plan(ground_truth_plan(target, initial), initial, target, ExecutorConfig(arms=2))
+    assert two.success, two.events
+    assert any("handed its place claim" in e for e in two.events), two.events
+
+
 def test_two_arms_take_turns_at_nearby_places() -> None:
     """Places 4 cm apart: the arm that lifts second waits with its cube at its start
     configuration until the first has placed (a place claim), then places; both succeed."""
