@@ -64,7 +64,7 @@ from scl.execution.motion import (
 )
 from scl.execution.observer import Observer, OracleObserver
 from scl.execution.order import descent_blockers, place_first
-from scl.execution.parking import forward_of, parked_q
+from scl.execution.parking import cup_down_pose, forward_of, parked_q
 from scl.execution.planning_scene import Held, Margins, PlanningScene
 from scl.execution.regrasp import RouteFinder, SearchConfig
 from scl.execution.result import (
@@ -96,7 +96,7 @@ TRANSPORT_FUTURE_EVERY_STEPS = 24
 future (0.1 s of motion; the reservations themselves are checked every 6 steps)."""
 ESCAPES_M = ((0.0, 0.1), (0.0, 0.2), (0.1, 0.0), (0.1, 0.1))
 """Two arms: (back towards the base, up) moves of the tool an arm whose way home is blocked may
-make instead (``Episode._escapes``)."""
+make instead (``Episode._escape_lines``)."""
 HOLD_REACH_M = 0.25
 HOLD_SHARES = (1.0, 0.67, 0.33, 0.0)
 HOLD_HEIGHT_M = 0.35
@@ -111,11 +111,7 @@ def ready_q(base: Pose, spec: UR5eSpec) -> np.ndarray:
     client = p.connect(p.DIRECT)
     try:
         arm = UR5eArm(client, base, spec=spec)
-        forward = base.rotation_matrix @ np.array([-1.0, 0.0, 0.0])  # DH chain points along −x
-        position = base.position_array + 0.2 * forward + np.array([0.0, 0.0, 0.4])
-        yaw = math.atan2(forward[1], forward[0])
-        tool = Pose.from_arrays(position, quat_multiply(yaw_quat(yaw), [1.0, 0.0, 0.0, 0.0]))
-        q = arm.solve_ik(tool, HOME_Q_RAD, accept=upright(arm))
+        q = arm.solve_ik(cup_down_pose(base, 0.2, 0.4), HOME_Q_RAD, accept=upright(arm))
         return np.asarray(HOME_Q_RAD) if q is None else q
     finally:
         p.disconnect(physicsClientId=client)
@@ -203,8 +199,9 @@ class ExecutorConfig:
     place_claims: bool = True
     """Two arms: before carrying an object to its place an arm claims the place (until its
     task ends); no other arm carries to a place within ``task_spacing_m`` of a claimed one, it
-    waits with its object at its start configuration instead. The other arm picks its next
-    object meanwhile. Without claims concurrent tasks keep their places apart from the start."""
+    waits with its object at a waiting pose instead (``Episode._waiting_qs``). The other arm
+    picks its next object meanwhile. Without claims concurrent tasks keep their places apart
+    from the start."""
     max_hand_overs: int = 2
     """Two arms: how often one leg's place claim may be handed over (``Episode._move``)."""
     max_wait_s: float = 40.0
@@ -861,9 +858,7 @@ class Episode:
         goals)."""
         poses = {oid: pose for oid, pose in self.belief.items() if not self._held_by_any(oid)}
         shapes = dict(self.shapes)
-        for j, goals in self.active_goals.items():
-            if not ghosts:
-                break
+        for j, goals in self.active_goals.items() if ghosts else ():
             oid = self.active[j]
             if j == i or oid is None:
                 continue
@@ -943,48 +938,53 @@ class Episode:
 
     def _detours(self, i: int, q_goal: np.ndarray) -> Iterator[Trajectory]:
         """Two arms: moves from where arm ``i`` is to ``q_goal`` through one of its waiting
-        poses (:meth:`_waiting_qs`) or after a straight move up or back (:meth:`_escapes`),
+        poses (:meth:`_waiting_qs`) or after a straight move up or back (:meth:`_escape_lines`),
         each clear of the believed scene — ways round the other arm for a transport it
         blocks."""
-        if len(self.arms) < 2:
-            return
         arm, cfg = self.arms[i], self.cfg.leg
         held = self._held(i)
         q_now = arm.joint_positions()
         firsts = [
             joint_trajectory(arm, q_now, q, cfg.joint_speed_rad_s) for q in self._waiting_qs(i)
         ]
-        for a in [*firsts, *self._escapes(i)]:
+        self._sync_scene(i)
+        for a in [*firsts, *self._escape_lines(i)]:
             b = joint_trajectory(arm, a.final_q_rad, q_goal, cfg.joint_speed_rad_s)
             way = Trajectory(
                 np.concatenate([a.q_rad, b.q_rad[1:]]), np.concatenate([a.qd_rad_s, b.qd_rad_s[1:]])
             )
-            self._sync_scene(i)
             if check_trajectory(self.scene, i, way, cfg.check_every_steps, self.cfg.margins, held):
                 continue
             yield way
 
     def _escapes(self, i: int) -> Iterator[Trajectory]:
-        """Straight moves of the tool from where arm ``i`` is, up or back towards its base
-        (``ESCAPES_M``), each clear of the believed scene: when the way home is blocked by
-        the other arm, which waits for this one to move, one of them may let it pass (the arm
-        goes home from there later)."""
-        arm, cfg = self.arms[i], self.cfg.leg
+        """The straight moves of :meth:`_escape_lines` that keep clear of the believed scene:
+        when the way home is blocked by the other arm, which waits for this one to move, one
+        of them may let it pass (the arm goes home from there later)."""
+        cfg = self.cfg.leg
+        held = self._held(i)
+        self._sync_scene(i, ghosts=False)
+        for line in self._escape_lines(i):
+            if not check_trajectory(
+                self.scene, i, line, cfg.check_every_steps, self.cfg.margins, held
+            ):
+                yield line
+
+    def _escape_lines(self, i: int) -> list[Trajectory]:
+        """Straight moves of arm ``i``'s tool from where it is, up or back towards its base
+        (``ESCAPES_M``), those the IK can draw."""
+        arm = self.arms[i]
         tool = arm.tool_pose()
         forward = forward_of(arm.base_pose)
+        out = []
         for back, rise in ESCAPES_M:
             offset = -back * forward + np.array([0.0, 0.0, rise])
-            up = linear_trajectory(
-                arm, arm.joint_positions(), _translated(tool, offset), cfg.lift_speed_m_s
+            line = linear_trajectory(
+                arm, arm.joint_positions(), _translated(tool, offset), self.cfg.leg.lift_speed_m_s
             )
-            if isinstance(up, str):
-                continue
-            self._sync_scene(i, ghosts=False)
-            if check_trajectory(
-                self.scene, i, up, cfg.check_every_steps, self.cfg.margins, self._held(i)
-            ):
-                continue
-            yield up
+            if not isinstance(line, str):
+                out.append(line)
+        return out
 
     def _waiting_qs(self, i: int) -> list[np.ndarray]:
         """Where arm ``i`` may wait, best first: its parked configuration; or — holding an
@@ -1416,14 +1416,11 @@ class Episode:
                     future = self._place_future(i, q_above, tool_release, hover_place)
                     self.place_future[i] = way + future
                 if attempt == 0:
-                    if (
-                        self.faults.grip_loss_probability > 0
-                        and self.rng.random() < self.faults.grip_loss_probability
-                    ):
-                        self._drop_at[i] = self.tick + int(
-                            self.rng.integers(1, max(2, len(transport)))
-                        )
-                elif i in self._drop_at:
+                    p_loss = self.faults.grip_loss_probability
+                    drop = p_loss > 0 and self.rng.random() < p_loss
+                else:  # a grip loss still to come moves with the new transport
+                    drop = i in self._drop_at
+                if drop:
                     self._drop_at[i] = self.tick + int(self.rng.integers(1, max(2, len(transport))))
                 out = yield from self._move(
                     i,
@@ -1497,9 +1494,8 @@ class Episode:
 
     def _claim_place(self, i: int, xy: np.ndarray, stop) -> Generator[None, None, None]:
         """Claim the place at ``xy``; while another arm's claim lies within ``task_spacing_m``,
-        wait with the object at this arm's start configuration, out of the other's way (when
-        the joint move there is collision-free, else where the arm is). The simulated-time
-        budget bounds the wait."""
+        wait with the object at a waiting pose out of the other's way (:meth:`_go_ready`; where
+        none is reachable, where the arm is). The simulated-time budget bounds the wait."""
 
         def free() -> bool:
             return all(

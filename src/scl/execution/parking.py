@@ -33,6 +33,15 @@ def forward_of(base: Pose) -> np.ndarray:
     return base.rotation_matrix @ np.array([-1.0, 0.0, 0.0])
 
 
+def cup_down_pose(base: Pose, reach_m: float, height_m: float, heading_rad: float = 0.0) -> Pose:
+    """The tool with the cup straight down ``reach_m`` in front of the base (towards the build
+    area), ``height_m`` above it, turned ``heading_rad`` from the direction to the build area."""
+    forward = forward_of(base)
+    position = base.position_array + reach_m * forward + np.array([0.0, 0.0, height_m])
+    yaw = math.atan2(forward[1], forward[0]) + heading_rad
+    return Pose.from_arrays(position, quat_multiply(yaw_quat(yaw), [1.0, 0.0, 0.0, 0.0]))
+
+
 def reach_m(arm: UR5eArm, client_id: int) -> float:
     """How far the arm's links reach past its base towards the build area (m), over the
     corners of every link's bounding box in its present configuration."""
@@ -71,15 +80,12 @@ def parked_q(base: Pose, spec: UR5eSpec, work_xy) -> np.ndarray:
     client = p.connect(p.DIRECT)
     try:
         arm = UR5eArm(client, base, spec=spec)
-        forward = forward_of(base)
-        yaw0 = math.atan2(forward[1], forward[0])
         accept = upright(arm)
         best: tuple[float, np.ndarray] | None = None
         for reach in PARK_REACHES_M:
-            position = base.position_array + reach * forward + np.array([0.0, 0.0, PARK_HEIGHT_M])
             for heading in PARK_HEADINGS_RAD:
-                down = quat_multiply(yaw_quat(yaw0 + heading), [1.0, 0.0, 0.0, 0.0])
-                q = arm.solve_ik(Pose.from_arrays(position, down), HOME_Q_RAD, accept=accept)
+                tool = cup_down_pose(base, reach, PARK_HEIGHT_M, heading)
+                q = arm.solve_ik(tool, HOME_Q_RAD, accept=accept)
                 if q is None:
                     continue
                 arm.set_joint_positions(q)
