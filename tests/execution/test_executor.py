@@ -88,7 +88,9 @@ def test_a_neighbour_over_the_goal_is_placed_after_the_object_it_blocks() -> Non
     """The open benchmark suite's scene 27 (seed 7): two pyramids of one level 10 mm apart;
     placed in the plan's order, the first blocks the second's vertical descent and every
     re-grasp of the second ended at the same blocked descent (it was never placed). The
-    executor now places the blocked one first, and it lands in place."""
+    executor now places the blocked one first, and it lands in place. The episode succeeds
+    since the planning scene keeps a held object off its own arm (a ccuboid held by an
+    off-centre site was swung into the wrist and knocked out of the cup)."""
     target, initial = _generated_open_scene(27)
     plan = ground_truth_plan(target, initial)
     episode = Episode(plan, initial, target)
@@ -106,6 +108,30 @@ def test_a_neighbour_over_the_goal_is_placed_after_the_object_it_blocks() -> Non
             assert b in placed and in_place[b], (result.events, result.actions)
             if a in placed:
                 assert placed.index(b) < placed.index(a)
+    assert result.success, (result.events, result.actions)
+
+
+def test_an_object_whose_releases_a_neighbour_would_block_is_placed_first() -> None:
+    """The open benchmark suite's scene 187 (seed 7): a roof of the top level rests on a
+    pyramid beside a cylinder (object 2) of the first level; with the cylinder placed, every
+    release of the roof brings the tool into it, and the roof was never placed. The executor
+    finds that before the first motion and places the roof before the cylinder."""
+    target, initial = _generated_open_scene(187)
+    plan = ground_truth_plan(target, initial)
+    roof = next(o.id for o in initial.objects if o.shape == "roof")
+    episode = Episode(plan, initial, target)
+    episode._setup()
+    try:
+        constrained = dict(episode.place_first)
+    finally:
+        episode._close()
+    assert roof in constrained.get(2, ())
+    result = execute_plan(plan, initial, target)
+    assert result.success, (result.events, result.actions)
+    placed = [a.object_id for a in result.actions if a.kind == "place" and a.success]
+    assert placed.index(roof) < placed.index(2)
+    in_plan_order = execute_plan(plan, initial, target, ExecutorConfig(release_order=False))
+    assert not in_plan_order.success
 
 
 def test_closed_loop_looks_once_more_when_all_work_is_done(stack_pair) -> None:

@@ -1,10 +1,13 @@
-"""The executor's private planning scene: what a vertical lift may ignore."""
+"""The executor's private planning scene: what a vertical lift may ignore, what a held object
+may not touch."""
 
 from __future__ import annotations
 
+import numpy as np
+
 from scl.core.geometry import Pose
-from scl.execution.planning_scene import PlanningScene
-from scl.sim.robot.ur5e_model import UR5eSpec
+from scl.execution.planning_scene import Held, PlanningScene
+from scl.sim.robot.ur5e_model import UR5eSpec, dh_frames
 
 
 def test_a_lift_ignores_neighbours_beside_and_below_but_not_above() -> None:
@@ -22,5 +25,26 @@ def test_a_lift_ignores_neighbours_beside_and_below_but_not_above() -> None:
         )
         assert sorted(scene.beside_or_below(0, 0.004)) == [1, 2]
         assert scene.beside_or_below(0, 0.001) == [2]
+    finally:
+        scene.close()
+
+
+def test_a_held_object_may_not_touch_its_own_arm() -> None:
+    """A block swung into the wrist (the transport of the open suite's scene 27 knocked a
+    ccuboid held by an off-centre site out of the cup this way) is refused; held under the cup
+    it is not."""
+    base = Pose.from_arrays([-0.5, 0, 0], [0, 0, 0, 1])
+    spec = UR5eSpec()
+    scene = PlanningScene(spec, (base,))
+    try:
+        q = np.array([0.0, -1.3, 1.6, -1.87, -1.57, 0.0])
+        T_world_tool = scene.tool_matrix(0, q)
+        under_cup = np.eye(4)
+        under_cup[2, 3] = 0.015
+        assert scene.check(0, q, held=Held("cube", under_cup)) is None
+        T_world_wrist = base.as_matrix() @ dh_frames(q, spec)[5]
+        at_wrist = np.linalg.inv(T_world_tool) @ T_world_wrist
+        reason = scene.check(0, q, held=Held("cube", at_wrist))
+        assert reason is not None and reason.startswith("held object hits arm link")
     finally:
         scene.close()

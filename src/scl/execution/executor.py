@@ -63,9 +63,10 @@ from scl.execution.motion import (
     wait,
 )
 from scl.execution.observer import Observer, OracleObserver
-from scl.execution.order import descent_blockers, place_first
+from scl.execution.order import descent_blockers, place_first, release_blockers
 from scl.execution.parking import cup_down_pose, forward_of, parked_q
 from scl.execution.planning_scene import Held, Margins, PlanningScene
+from scl.execution.push import PushConfig, plan_pushes
 from scl.execution.regrasp import RouteFinder, SearchConfig
 from scl.execution.result import (
     IN_PLACE_ORIENTATION,
@@ -168,6 +169,7 @@ class ExecutorConfig:
     """Closed loop: re-place an object when its error exceeds this share of the contract's
     in-place thresholds (so later drift keeps it in place)."""
     max_corrections_per_object: int = 3
+    max_no_route_retries: int = 4
     max_actions_per_object: float = 6.0
     """Episode action cap: ``ceil(max_actions_per_object × N) + 4`` legs (checked before every
     leg)."""
@@ -215,6 +217,15 @@ class ExecutorConfig:
     )
     """Rectangle (x range, y range) of re-grasp spots: the free −y side of the table."""
     regrasp_spacing_m: float = 0.07
+    push: PushConfig = field(default_factory=PushConfig)
+    max_pushes_per_object: int = 2
+    push_routes_tried: int = 3
+    """Closed loop: an object on the table with no route is pushed towards the arm (at most
+    ``max_pushes_per_object`` times), along the first of the checked pushes — at most
+    ``push_routes_tried`` searched — after which the route search finds a route."""
+    release_order: bool = True
+    """Place an object before the neighbours that would block every release of it
+    (:func:`~scl.execution.order.release_blockers`)."""
     friction_anchors: bool = True
     sleeping: bool = True
     """The world's contact options (:class:`~scl.sim.world.World`): friction anchors stop
@@ -438,6 +449,10 @@ class Episode:
         self.kind: dict[int, str] = {oid: "place" for oid in self.goal}
         self.retries: dict[int, int] = {oid: 0 for oid in self.goal}
         self.clear_requests: dict[int, int] = {oid: 0 for oid in self.goal}
+        self.no_routes: dict[int, int] = {}
+        self.retry_after: dict[int, int] = {}
+        """Object without a route → the number of actions after which it is tried again."""
+        self.pushes: dict[int, int] = {oid: 0 for oid in self.goal}
         self.active: dict[int, int | None] = {i: None for i in range(len(self.arms))}
         self.active_goals: dict[int, list[Pose]] = {i: [] for i in range(len(self.arms))}
         self.placing: dict[int, np.ndarray] = {}
@@ -484,8 +499,15 @@ class Episode:
         self._final_places = 0
         self._looked_since_work = False
         blockers = descent_blockers(self.scene, self.shapes, self.goal)
+        if cfg.release_order:
+            released = release_blockers(
+                self.scene, self.arms, self.shapes, self.goal, self.supports, cfg.leg, cfg.margins
+            )
+            for oid, found in released.items():
+                blockers.setdefault(oid, set()).update(found)
         self.place_first = place_first(blockers, self.supports)
-        """Object → objects to place before it (it would block their descent)."""
+        """Object → objects to place before it (it would block their descent or every release
+        of theirs)."""
         self.scene.sync_objects(self.shapes, self.belief)
 
     def _regrasp_spots(self) -> list[list[tuple[float, float]]]:
@@ -603,6 +625,9 @@ class Episode:
                 failure = str(exc)
                 for gen in programs.values():
                     gen.close()
+            for oid in self.retry_after:
+                if self.status[oid] == "todo":  # still without a route when work ran out
+                    self.status[oid] = "failed"
             if failure is None:
                 left = [oid for oid, st in self.status.items() if st != "placed"]
                 if left:
@@ -720,6 +745,8 @@ class Episode:
         for step in self.plan.steps:
             oid = step.initial_object
             if self.status[oid] != "todo" or oid in busy:
+                continue
+            if self.retry_after.get(oid, 0) > len(self.actions):
                 continue
             if any(self.status[s] != "placed" for s in self.supports.get(oid, ())):
                 continue
@@ -1019,6 +1046,114 @@ class Episode:
             self.status[oid] = "todo"
             self.kind[oid] = "correction"
 
+    def _may_push(self, oid: int) -> bool:
+        return (
+            self.cfg.closed_loop
+            and self._on_table(oid)
+            and self.pushes[oid] < self.cfg.max_pushes_per_object
+        )
+
+    def _push(
+        self, i: int, oid: int, goal: Pose, supports: tuple[int, ...]
+    ) -> Generator[None, None, bool]:
+        """Closed loop, no route for ``oid`` where it lies on the table: push it towards arm
+        ``i``'s base (:mod:`scl.execution.push`), along the first checked push after which a
+        route exists from where the push should leave it; then look. Whether it was pushed."""
+        arm, cfg = self.arms[i], self.cfg.leg
+        poses, shapes = self._sync_scene(i)
+        q_now = arm.joint_positions()
+        chosen, why, tried = None, "no push keeps the margins", 0
+        pushes = plan_pushes(
+            arm,
+            i,
+            self.scene,
+            q_now,
+            oid,
+            self.shapes[oid],
+            self.belief[oid],
+            self.cfg.push,
+            cfg,
+            self.cfg.margins,
+        )
+        for candidate in pushes:
+            if isinstance(candidate, str):
+                why = candidate
+                continue
+            if tried >= self.cfg.push_routes_tried:
+                break
+            tried += 1
+            self.scene.move_object(oid, candidate.expected_pose)
+            after = {**poses, oid: candidate.expected_pose}
+            route = self.finders[i].find(
+                candidate.q_above_rad,
+                oid,
+                self.shapes[oid],
+                candidate.expected_pose,
+                True,
+                goal,
+                supports,
+                after,
+                shapes,
+            )
+            self.scene.move_object(oid, self.belief[oid])
+            if isinstance(route, str):
+                why = f"no route after the push: {route}"
+                continue
+            chosen = candidate
+            break
+        if chosen is None:
+            self.events.append(f"t={self._now_s():.2f}s object {oid}: not pushed: {why[:200]}")
+            return False
+        self.pushes[oid] += 1
+        start = self._now_s()
+        moves = (
+            lambda: joint_trajectory(
+                arm, arm.joint_positions(), chosen.q_above_rad, cfg.joint_speed_rad_s
+            ),
+            lambda: linear_trajectory(
+                arm, arm.joint_positions(), chosen.tool_start, cfg.descend_speed_m_s
+            ),
+            lambda: linear_trajectory(
+                arm, arm.joint_positions(), chosen.tool_end, self.cfg.push.speed_m_s
+            ),
+            lambda: linear_trajectory(
+                arm, arm.joint_positions(), chosen.tool_back, self.cfg.push.speed_m_s
+            ),
+            lambda: linear_trajectory(
+                arm, arm.joint_positions(), chosen.tool_above_back, cfg.lift_speed_m_s
+            ),
+        )
+        reason = "pushed"
+        for move in moves:
+            out = yield from self._move(i, move())
+            if not out.success:
+                reason = f"push: {out.reason}"
+                break
+        self.actions.append(
+            ActionRecord(i, oid, "push", reason == "pushed", reason, start, self._now_s())
+        )
+        yield from self._wait_rest(i, None)
+        self.belief.update(self.observer.observe(self.world).poses)
+        base_xy = arm.base_pose.position_array[:2]
+        now_m = float(np.linalg.norm(self.belief[oid].position_array[:2] - base_xy))
+        self.events.append(
+            f"t={self._now_s():.2f}s object {oid}: {reason} towards arm {i} "
+            f"(now {now_m:.3f} m from its base)"
+        )
+        return True
+
+    def _defer(self, oid: int, reason: str) -> None:
+        """No route for ``oid`` now: it waits until other actions have been done (moved
+        neighbours may free its way; planning takes no simulated time, so trying again at once
+        would find the same) — 1, 2, 4, … of them — at most ``max_no_route_retries`` times."""
+        self.no_routes[oid] = self.no_routes.get(oid, 0) + 1
+        self.events.append(f"t={self._now_s():.2f}s object {oid}: {reason}")
+        if self.no_routes[oid] > self.cfg.max_no_route_retries:
+            self.status[oid] = "failed"
+        else:
+            self.status[oid] = "todo"
+            self.retry_after[oid] = len(self.actions) + 2 ** (self.no_routes[oid] - 1)
+
     def _do_task_inner(self, i: int, task: _Task) -> Generator[None, None, None]:
         arm = self.arms[i]
         oid = task.object_id
@@ -1046,7 +1181,11 @@ class Episode:
             if task.kind == "clear":
                 self.events.append(f"object {oid}: cannot clear it: {route}")
                 return
-            self._give_up_or_retry(oid, f"no route: {route}")
+            if self._may_push(oid):
+                pushed = yield from self._push(i, oid, goal, task.supports)
+                if pushed:
+                    return
+            self._defer(oid, f"no route: {route}")
             return
         self.active_goals[i] = [leg.leg.place_pose for leg in route.legs]
         legs = list(route.legs)

@@ -265,6 +265,16 @@ def grasp_is_clear(
     return not isinstance(_first_clear_chain(chains, check), str)
 
 
+def release_margins_of(margins: Margins, cfg: LegConfig) -> Margins:
+    """``margins`` at a release, where the held object hangs ``release_height_m`` above its
+    supports and the table: its own clearances shrink to half of that."""
+    return replace(
+        margins,
+        held_object=min(margins.held_object, 0.5 * cfg.release_height_m),
+        held_table=min(margins.held_table, 0.5 * cfg.release_height_m),
+    )
+
+
 def solve_leg(
     arm: UR5eArm,
     arm_index: int,
@@ -310,14 +320,7 @@ def solve_leg(
     m = margins if margins is not None else Margins()
     oid = leg.object_id
     held = Held(leg.shape, np.linalg.inv(T_ot))
-    release_margins = Margins(
-        arm_object=m.arm_object,
-        tool_table=m.tool_table,
-        arm_table=m.arm_table,
-        held_object=min(m.held_object, 0.5 * cfg.release_height_m),
-        held_table=min(m.held_table, 0.5 * cfg.release_height_m),
-        arm_arm=m.arm_arm,
-    )
+    release_margins = release_margins_of(m, cfg)
 
     def check_pick(chain: list[FloatArray]) -> str | None:
         q_grasp, q_pre, q_ap = chain

@@ -1,22 +1,38 @@
-"""Placing order inside a level: an object whose goal lies in another's descent corridor waits.
+"""Placing order beyond the plan's: objects another placed object would block go first.
 
-A plan orders objects by level only; inside a level any order is valid for the structure, but
-not for the arm. An object is lowered vertically onto its goal, so an already placed neighbour
-that reaches over that goal's footprint (two pyramids side by side, a block leaning over a
-lower one) blocks the descent, and every re-grasp ends at the same blocked descent. Placing
-the blocked object first avoids it. These constraints are added to the plan's dependencies
-only where they keep the order acyclic (two objects that block each other are left as the
-plan has them).
+A plan orders objects by level only; any order the supports allow is valid for the structure,
+but not for the arm. Two kinds of blocking are found before the first motion:
+
+* descent (:func:`descent_blockers`): an object is lowered vertically onto its goal, so an
+  already placed neighbour that reaches over that goal's footprint (two pyramids side by side,
+  a block leaning over a lower one) blocks the descent, and every re-grasp ends at the same
+  blocked descent;
+* release (:func:`release_blockers`): every way of holding the object at its release — every
+  cup site facing up or sideways there, every cup rotation, every IK branch — brings the tool,
+  the wrist or the held object into a neighbour (a roof on a pyramid between two taller stacks).
+
+Placing the blocked object first avoids both. These constraints are added to the supports only
+where they keep the order acyclic (two objects that block each other are left as the plan has
+them).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import re
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
 from scl.core.geometry import Pose
-from scl.execution.planning_scene import PlanningScene
+from scl.execution.grasps import cup_sites
+from scl.execution.legs import LegConfig, release_margins_of, upright
+from scl.execution.planning_scene import Held, Margins, PlanningScene
+from scl.sim.robot.arm import UR5eArm
+
+RELEASE_PSI_RAD = tuple(k * np.pi / 6 for k in range(12))
+"""Cup rotations about the face normal tried at a release (those of the route search)."""
+
+_HIT_OBJECT = re.compile(r"hits object (\d+)")
 
 DESCENT_RISES_M = (0.012, 0.02, 0.035, 0.06, 0.1)
 """Heights above its goal at which an object's descent is probed (the executor's path check
@@ -43,6 +59,99 @@ def descent_blockers(
             )
             hits.update(o for o in scene.near_objects(shapes[oid], raised, margin_m) if o != oid)
         out[oid] = hits
+    return out
+
+
+def _transitive(edges: Mapping[int, Sequence[int]], start: int) -> set[int]:
+    """Everything reachable from ``start`` along ``edges`` (``start`` excluded)."""
+    seen: set[int] = set()
+    stack = list(edges.get(start, ()))
+    while stack:
+        x = stack.pop()
+        if x not in seen:
+            seen.add(x)
+            stack.extend(edges.get(x, ()))
+    return seen
+
+
+def _release_hits(
+    arm: UR5eArm,
+    arm_index: int,
+    scene: PlanningScene,
+    shape: str,
+    goal: Pose,
+    supports: tuple[int, ...],
+    cfg: LegConfig,
+    margins: Margins,
+) -> set[int] | None:
+    """``None`` when some release of ``shape`` at ``goal`` keeps the margins (the checks of a
+    leg's release configuration), else the objects the releases hit."""
+    accept = upright(arm)
+    release = goal.as_matrix()
+    release[2, 3] += cfg.release_height_m
+    at_release = release_margins_of(margins, cfg)
+    q_seed = arm.joint_positions()
+    hits: set[int] = set()
+    for site in cup_sites(shape, arm.spec.tool.cup_radius_m):
+        normal = goal.rotation_matrix @ np.asarray(site.normal_object)
+        if normal[2] < cfg.max_face_down_z:
+            continue
+        for psi in RELEASE_PSI_RAD:
+            T_object_tool = site.T_object_tool(psi)
+            held = Held(shape, np.linalg.inv(T_object_tool))
+            tool = Pose.from_matrix(release @ T_object_tool)
+            for q in arm.ik_solutions(tool, q_seed, accept=accept):
+                reason = scene.check(
+                    arm_index, q, held=held, margins=at_release, held_ignore_objects=supports
+                )
+                if reason is None:
+                    return None
+                hits.update(int(m) for m in _HIT_OBJECT.findall(reason))
+    return hits
+
+
+def release_blockers(
+    scene: PlanningScene,
+    arms: Sequence[UR5eArm],
+    shapes: Mapping[int, str],
+    goals: Mapping[int, Pose],
+    supports: Mapping[int, tuple[int, ...]],
+    cfg: LegConfig,
+    margins: Margins,
+) -> dict[int, set[int]]:
+    """For every object whose releases at its goal are all blocked (by some arm, with every
+    object at its goal except those resting on it, perhaps indirectly), the neighbours whose
+    absence frees one: each alone, else all that were hit together. Neighbours it rests on are
+    never named (they must come first). Leaves the scene's objects at their goals minus the
+    last probed ones: the caller re-syncs the scene."""
+    above: dict[int, set[int]] = {}
+    for oid, below in supports.items():
+        for s in below:
+            above.setdefault(s, set()).add(oid)
+    out: dict[int, set[int]] = {}
+    for oid in sorted(goals):
+        beneath = _transitive(supports, oid)
+        present = {o: g for o, g in goals.items() if o != oid and o not in _transitive(above, oid)}
+        found: set[int] = set()
+        for i, arm in enumerate(arms):
+
+            def hits_without(
+                gone: set[int], arm=arm, i=i, oid=oid, present=present
+            ) -> set[int] | None:
+                scene.sync_objects(shapes, {o: g for o, g in present.items() if o not in gone})
+                own = supports.get(oid, ())
+                return _release_hits(arm, i, scene, shapes[oid], goals[oid], own, cfg, margins)
+
+            hit = hits_without(set())
+            if hit is None:
+                continue
+            movable = sorted(hit - beneath)
+            alone = {x for x in movable if hits_without({x}) is None}
+            if not alone and len(movable) > 1 and hits_without(set(movable)) is None:
+                alone = set(movable)
+            found |= alone
+        if found:
+            out[oid] = found
     return out
 
 

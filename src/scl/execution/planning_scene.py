@@ -38,8 +38,9 @@ class Margins:
 
     ``arm_object``: arm links (tool included) to objects; ``tool_table``: the cup and tube to the
     table; ``arm_table``: the other links to the table; ``held_object``: the held object to other
-    objects; ``held_table``: the held object to the table; ``arm_arm``: between two arms (and
-    what they hold).
+    objects; ``held_table``: the held object to the table; ``held_arm``: the held object to its
+    own arm's links other than the cup and tube (a cup turned sideways can swing a long block
+    into the wrist); ``arm_arm``: between two arms (and what they hold).
     """
 
     arm_object: float = 0.004
@@ -47,6 +48,7 @@ class Margins:
     arm_table: float = 0.01
     held_object: float = 0.004
     held_table: float = 0.002
+    held_arm: float = 0.004
     arm_arm: float = 0.04
 
 
@@ -73,6 +75,8 @@ class PlanningScene:
         self.arm_ids: list[int] = []
         self.joint_indices: tuple[int, ...] = ()
         self.tool_links: set[int] = set()
+        self.cup_links: set[int] = set()
+        """The cup and its neck (part of ``tool_links``, without the tube)."""
         for base in self.base_poses:
             body = p.loadURDF(
                 urdf,
@@ -89,6 +93,8 @@ class PlanningScene:
                 names[info[1].decode()] = j
                 if info[12].decode() in (SUCTION_BODY_LINK, SUCTION_CUP_LINK):
                     self.tool_links.add(j)
+                if info[12].decode() == SUCTION_CUP_LINK:
+                    self.cup_links.add(j)
             self.joint_indices = tuple(names[n] for n in ARM_JOINT_NAMES)
         self.object_bodies: dict[int, int] = {}
         self.object_shapes: dict[int, str] = {}
@@ -270,8 +276,12 @@ class PlanningScene:
                 and self._near(held_body, obj, m.held_object)
             ):
                 return f"held object hits object {oid}"
-        if held_body is not None and self._near(held_body, self.table_id, m.held_table):
-            return "held object hits the table"
+        if held_body is not None:
+            if self._near(held_body, self.table_id, m.held_table):
+                return "held object hits the table"
+            for pt in self._near(held_body, body, m.held_arm):
+                if pt[4] not in self.tool_links:
+                    return f"held object hits arm link {pt[4]}"
         if check_other_arms:
             for other, other_body in enumerate(self.arm_ids):
                 if other == arm:
@@ -286,6 +296,14 @@ class PlanningScene:
                         if self._near(a, b, m.arm_arm):
                             return f"too close to arm {other}"
         return None
+
+    def only_cup_touches(self, arm: int, q_rad: ArrayLike, oid: int, distance_m: float) -> bool:
+        """Whether, with arm ``arm`` at ``q_rad``, only its cup and neck come within
+        ``distance_m`` of object ``oid`` (a push: the tube must stay off the object)."""
+        body = self.arm_ids[arm]
+        self._pose_arm(arm, np.asarray(q_rad, dtype=np.float64), None)
+        points = self._near(body, self.object_bodies[oid], distance_m)
+        return all(pt[3] in self.cup_links for pt in points)
 
     def arms_clear(
         self,

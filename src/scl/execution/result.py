@@ -47,7 +47,8 @@ class ActionRecord:
     kind: str
     """``"place"`` (to its goal), ``"regrasp"`` (down on the table to pick it again),
     ``"correction"`` (closed loop: back to its goal), ``"clear"`` (moved off an object to be
-    fixed)."""
+    fixed), ``"push"`` (closed loop: slid along the table towards the arm, no grasp reaching it
+    where it lay)."""
     success: bool
     reason: str
     start_s: float
@@ -108,7 +109,8 @@ class EpisodeResult:
             "num_objects": self.num_objects,
             "steps_per_object": round(self.steps_per_object, 4),
             "actions": {
-                kind: self.count(kind) for kind in ("place", "regrasp", "correction", "clear")
+                kind: self.count(kind)
+                for kind in ("place", "regrasp", "correction", "clear", "push")
             },
             "failed_actions": sum(not a.success for a in self.actions),
             "position_error_mean": float(np.mean(pos)) if pos else math.nan,

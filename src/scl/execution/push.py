@@ -1,0 +1,310 @@
+"""Pushing an object along the table towards the arm's base, for an object no grasp reaches.
+
+A ccuboid lying notch side up offers the cup no flat top (the strips beside the notch are
+narrower than the cup) and only vertical side faces 6–23 mm above the table; near the edge of
+the arm's reach every grasp of those faces brings the stretched arm's wrist onto the table.
+Such an object is pushed instead: the cup, pointing down, is lowered just behind the object's
+far side and moved straight towards the base, so the cup and its neck slide the object along
+the table until it lies where the side faces can be gripped. The push is low (the cup face
+``cup_height_m`` above the table, below the object's centre of mass), so the object slides
+rather than tips; its new pose is observed afterwards (closed loop only).
+
+Every configuration of the push is checked in the planning scene, the object moved with the
+cup once they meet: the cup and its neck may touch the pushed object, nothing else may, and the
+pushed object keeps the held-object margin from every other object.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from scl.core.geometry import Pose, quat_from_axis_angle, quat_multiply
+from scl.execution.legs import LegConfig, object_top_z, upright
+from scl.execution.motion import Trajectory, joint_trajectory, linear_trajectory
+from scl.execution.planning_scene import Margins, PlanningScene
+from scl.objects.catalog import get_class
+from scl.sim.robot.arm import UR5eArm
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class PushConfig:
+    """Geometry and speed of a push."""
+
+    cup_height_m: float = 0.006
+    """Cup face above the table while pushing."""
+    gap_m: float = 0.008
+    """Between the cup and the object's far side where the cup is lowered."""
+    reach_after_m: float = 0.5
+    """A full push ends with the object's centre this far (horizontally) from the arm's base;
+    no push is shorter than ``min_push_m``."""
+    min_push_m: float = 0.04
+    hover_above_m: float = 0.05
+    """The cup comes down from this far above the object's top."""
+    speed_m_s: float = 0.04
+    headings: int = 8
+    """Turns of the cup about the vertical tried (where the angled tool's tube points)."""
+    check_every_m: float = 0.005
+    turns_rad: tuple[float, ...] = (0.0, 0.4, -0.4, 0.8, -0.8)
+    """Push directions tried, turned from straight at the base."""
+    fractions: tuple[float, ...] = (1.0, 0.7, 0.45)
+    """Push lengths tried, as fractions of the one that reaches ``reach_after_m``."""
+
+
+@dataclass(frozen=True)
+class PushPlan:
+    """A checked push of one object: the arm's path and where the object should end up."""
+
+    object_id: int
+    q_above_rad: FloatArray
+    q_start_rad: FloatArray
+    tool_start: Pose
+    tool_end: Pose
+    tool_back: Pose
+    """The cup backed off the pushed object by the gap, at the push's height…"""
+    tool_above_back: Pose
+    """…and raised from there."""
+    expected_pose: Pose
+    """The object's pose if it slides with the cup (the observation after the push decides)."""
+
+
+def _shifted(pose: Pose, offset_xy: FloatArray) -> Pose:
+    return Pose.from_arrays(
+        pose.position_array + np.array([offset_xy[0], offset_xy[1], 0.0]), pose.orientation_array
+    )
+
+
+def _cup_down(xy: FloatArray, z: float, heading_rad: float) -> Pose:
+    """Tool pose with the cup pointing straight down, its x axis at ``heading_rad``."""
+    down = quat_from_axis_angle([1.0, 0.0, 0.0], math.pi)
+    turn = quat_from_axis_angle([0.0, 0.0, 1.0], heading_rad)
+    return Pose.from_arrays(np.array([xy[0], xy[1], z]), quat_multiply(turn, down))
+
+
+def _push_length(centre: FloatArray, base_xy: FloatArray, u: FloatArray, reach_m: float) -> float:
+    """How far along ``u`` the centre must move to come within ``reach_m`` of the base (as
+    near as the line passes when it never does)."""
+    rel = centre - base_xy
+    b = float(rel @ u)
+    c = float(rel @ rel) - reach_m * reach_m
+    disc = b * b - c
+    return -b - math.sqrt(disc) if disc >= 0.0 else -b
+
+
+def plan_pushes(
+    arm: UR5eArm,
+    arm_index: int,
+    scene: PlanningScene,
+    q_start_rad: FloatArray,
+    object_id: int,
+    shape: str,
+    pose: Pose,
+    config: PushConfig,
+    leg_config: LegConfig,
+    margins: Margins,
+) -> Iterator[PushPlan | str]:
+    """Pushes of ``object_id`` (believed at ``pose``, on the table) towards the arm's base
+    whose every configuration keeps the margins — straight at the base first, then turned by
+    ``config.turns_rad``, each as far as ``reach_after_m`` and then shorter — or why each
+    candidate fails. The scene must hold the other objects at their believed poses and
+    ``object_id`` at ``pose``; it is left so."""
+    base_xy = arm.base_pose.position_array[:2]
+    centre = pose.position_array[:2]
+    radial = base_xy - centre
+    radial /= max(float(np.linalg.norm(radial)), 1e-9)
+    vertices = pose.transform_points(get_class(shape).mesh.vertices)
+    top = object_top_z(shape, pose)
+    accept = upright(arm)
+    for turn in config.turns_rad:
+        c, s = math.cos(turn), math.sin(turn)
+        toward = np.array([c * radial[0] - s * radial[1], s * radial[0] + c * radial[1]])
+        full = _push_length(centre, base_xy, toward, config.reach_after_m)
+        far_side = float(np.max((vertices[:, :2] - centre) @ -toward))
+        start_xy = centre - toward * (far_side + arm.spec.tool.cup_radius_m + config.gap_m)
+        for fraction in config.fractions:
+            length = full * fraction
+            if length < config.min_push_m:
+                yield f"a push {length:.3f} m long would not bring it nearer"
+                continue
+            end_xy = start_xy + toward * (length + config.gap_m)
+            expected = _shifted(pose, toward * length)
+            yield _first_clear_heading(
+                arm,
+                arm_index,
+                scene,
+                q_start_rad,
+                accept,
+                (start_xy, end_xy, top),
+                object_id,
+                shape,
+                pose,
+                expected,
+                toward,
+                config,
+                leg_config,
+                margins,
+            )
+
+
+def _first_clear_heading(
+    arm: UR5eArm,
+    arm_index: int,
+    scene: PlanningScene,
+    q_start_rad: FloatArray,
+    accept,
+    line: tuple[FloatArray, FloatArray, float],
+    object_id: int,
+    shape: str,
+    pose: Pose,
+    expected: Pose,
+    toward: FloatArray,
+    config: PushConfig,
+    leg_config: LegConfig,
+    margins: Margins,
+) -> PushPlan | str:
+    """The push along ``line`` (start and end of the cup, the object's top) with the first cup
+    heading whose motions are all clear, or why none is."""
+    start_xy, end_xy, top = line
+    last = "no IK solution above the push's start"
+    for k in range(config.headings):
+        heading = 2.0 * math.pi * k / config.headings
+        tool_start = _cup_down(start_xy, config.cup_height_m, heading)
+        tool_above = _cup_down(start_xy, top + config.hover_above_m, heading)
+        tool_end = _cup_down(end_xy, config.cup_height_m, heading)
+        back_xy = end_xy - toward * config.gap_m
+        tool_back = _cup_down(back_xy, config.cup_height_m, heading)
+        tool_above_back = _cup_down(back_xy, top + config.hover_above_m, heading)
+        q_above = arm.solve_ik(tool_above, q_start_rad, accept=accept)
+        if q_above is None:
+            continue
+        checked = _check_push(
+            arm,
+            arm_index,
+            scene,
+            q_start_rad,
+            q_above,
+            (tool_start, tool_end, tool_back, tool_above_back),
+            object_id,
+            shape,
+            pose,
+            expected,
+            toward,
+            config,
+            leg_config,
+            margins,
+        )
+        if isinstance(checked, str):
+            last = checked
+            continue
+        return PushPlan(
+            object_id,
+            q_above,
+            checked,
+            tool_start,
+            tool_end,
+            tool_back,
+            tool_above_back,
+            expected,
+        )
+    return last
+
+
+def _check_push(
+    arm: UR5eArm,
+    arm_index: int,
+    scene: PlanningScene,
+    q_start_rad: FloatArray,
+    q_above: FloatArray,
+    tools: tuple[Pose, Pose, Pose, Pose],
+    object_id: int,
+    shape: str,
+    pose: Pose,
+    expected: Pose,
+    toward: FloatArray,
+    config: PushConfig,
+    leg_config: LegConfig,
+    margins: Margins,
+) -> FloatArray | str:
+    """The configuration at the push's start when every motion of it is clear, else why not."""
+    tool_start, tool_end, tool_back, tool_above_back = tools
+    every = leg_config.check_every_steps
+    to_above = joint_trajectory(arm, q_start_rad, q_above, leg_config.joint_speed_rad_s)
+    for q in to_above.samples(every):
+        reason = scene.check(arm_index, q, margins=margins)
+        if reason is not None:
+            return f"to the push: {reason}"
+    down = linear_trajectory(arm, q_above, tool_start, leg_config.descend_speed_m_s)
+    if isinstance(down, str):
+        return f"down to the push: {down}"
+    for q in down.samples(every):
+        reason = scene.check(arm_index, q, margins=margins)
+        if reason is not None:
+            return f"down to the push: {reason}"
+    push = linear_trajectory(arm, down.final_q_rad, tool_end, config.speed_m_s)
+    if isinstance(push, str):
+        return f"push: {push}"
+    reason = _check_pushing(
+        arm_index, scene, push, object_id, shape, pose, tool_start, toward, config, margins
+    )
+    scene.move_object(object_id, pose)
+    if reason is not None:
+        return f"push: {reason}"
+    back = linear_trajectory(arm, push.final_q_rad, tool_back, config.speed_m_s)
+    if isinstance(back, str):
+        return f"back from the push: {back}"
+    up = linear_trajectory(arm, back.final_q_rad, tool_above_back, leg_config.lift_speed_m_s)
+    if isinstance(up, str):
+        return f"up from the push: {up}"
+    scene.move_object(object_id, expected)
+    try:
+        for q in back.samples(every):
+            reason = scene.check(arm_index, q, margins=margins, tool_ignore_objects=(object_id,))
+            if reason is None and not scene.only_cup_touches(
+                arm_index, q, object_id, margins.arm_object
+            ):
+                reason = "the tube would touch the pushed object"
+            if reason is not None:
+                return f"back from the push: {reason}"
+        for q in up.samples(every)[1:]:
+            reason = scene.check(arm_index, q, margins=margins)
+            if reason is not None:
+                return f"up from the push: {reason}"
+    finally:
+        scene.move_object(object_id, pose)
+    return down.final_q_rad
+
+
+def _check_pushing(
+    arm_index: int,
+    scene: PlanningScene,
+    push: Trajectory,
+    object_id: int,
+    shape: str,
+    pose: Pose,
+    tool_start: Pose,
+    toward: FloatArray,
+    config: PushConfig,
+    margins: Margins,
+) -> str | None:
+    """Check the push line, the object moved with the cup once the gap is closed."""
+    step = max(1, round(config.check_every_m / config.speed_m_s * 240.0))
+    start_xy = tool_start.position_array[:2]
+    for q in push.samples(step):
+        travelled = float((scene.tool_matrix(arm_index, q)[:2, 3] - start_xy) @ toward)
+        moved = _shifted(pose, toward * max(0.0, travelled - config.gap_m))
+        scene.move_object(object_id, moved)
+        reason = scene.check(arm_index, q, margins=margins, tool_ignore_objects=(object_id,))
+        if reason is not None:
+            return reason
+        if not scene.only_cup_touches(arm_index, q, object_id, margins.arm_object):
+            return "the tube would touch the pushed object"
+        hits = [o for o in scene.near_objects(shape, moved, margins.held_object) if o != object_id]
+        if hits:
+            return f"pushed object hits object {hits[0]}"
+    return None
