@@ -217,10 +217,8 @@ def summarize(suite: str, records: list[dict], command: str) -> dict:
     out["position_error_m_successful"] = _ms([r["position_error_mean"] for r in good])
     out["orientation_error_sym_successful"] = _ms([r["orientation_error_sym_mean"] for r in good])
     out["objects"] = objects
-    out["actions"] = {
-        k: int(sum(r["actions"][k] for r in ok))
-        for k in ("place", "regrasp", "correction", "clear")
-    }
+    kinds = sorted({k for r in ok for k in r["actions"]})
+    out["actions"] = {k: int(sum(r["actions"].get(k, 0) for r in ok)) for k in kinds}
     out["sim_s_per_object"] = sum(r["sim_time_s"] for r in ok) / max(1, objects)
     out["wall_s_per_object"] = sum(r["wall_time_s"] for r in ok) / max(1, objects)
     timed = [r for r in ok if "cpu_time_s" in r]

@@ -62,12 +62,14 @@ def test_quarter_turn_flip_is_executed(flip_pair) -> None:
     assert result.objects[0].orientation_error_sym < 0.01
 
 
-def _generated_open_scene(index: int):
+def _generated_open_scene(index: int, objects: tuple[int, int] = (8, 10)):
+    """Scene ``index`` of the benchmark suites (seed 7; 8–10 objects: the open suite's, 20–25:
+    closed-large's)."""
     from scl.data.seeds import scene_seed
     from scl.scenes.generator import GeneratorConfig, StructureGenerator
     from scl.scenes.initial import generate_initial_layout
 
-    generator = StructureGenerator(GeneratorConfig(objects=(8, 10), levels=(3, 3)))
+    generator = StructureGenerator(GeneratorConfig(objects=objects, levels=(3, 3)))
     target = generator.generate(scene_seed(7, "test", index)).scene
     return target, generate_initial_layout(target, scene_seed(7, "test", index, "layout"))
 
@@ -132,6 +134,33 @@ def test_an_object_whose_releases_a_neighbour_would_block_is_placed_first() -> N
     assert placed.index(roof) < placed.index(2)
     in_plan_order = execute_plan(plan, initial, target, ExecutorConfig(release_order=False))
     assert not in_plan_order.success
+
+
+def test_an_object_without_a_route_is_tried_again_after_other_moves() -> None:
+    """The closed-large suite's scene 25 (seed 7, 21 objects): a ccuboid lying notch side up
+    0.69 m from the base among crowded neighbours has no route (no grasp keeps the margins)
+    and no clear push; it failed at its first task. Deferred until other objects have been
+    moved, it is reached, and the structure is built."""
+    target, initial = _generated_open_scene(25, objects=(20, 25))
+    result = execute_plan(
+        ground_truth_plan(target, initial), initial, target, ExecutorConfig(closed_loop=True)
+    )
+    assert any("object 4: no route" in e for e in result.events)
+    assert result.success, (result.failure, result.events[-3:])
+
+
+def test_closed_loop_pushes_an_object_no_grasp_reaches() -> None:
+    """The closed-large suite's scene 21 (seed 7, 21 objects): object 7 has no route where it
+    lies; the closed loop pushes it towards the arm, looks, and places it from there (this
+    episode also succeeds without the push, deferred until its neighbours have gone)."""
+    target, initial = _generated_open_scene(21, objects=(20, 25))
+    result = execute_plan(
+        ground_truth_plan(target, initial), initial, target, ExecutorConfig(closed_loop=True)
+    )
+    pushes = [a for a in result.actions if a.kind == "push"]
+    assert pushes and all(a.object_id == 7 and a.success for a in pushes), result.actions
+    assert result.summary()["actions"]["push"] == len(pushes)
+    assert result.success, (result.failure, result.events[-3:])
 
 
 def test_closed_loop_looks_once_more_when_all_work_is_done(stack_pair) -> None:

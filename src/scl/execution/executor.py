@@ -66,7 +66,7 @@ from scl.execution.observer import Observer, OracleObserver
 from scl.execution.order import descent_blockers, place_first, release_blockers
 from scl.execution.parking import cup_down_pose, forward_of, parked_q
 from scl.execution.planning_scene import Held, Margins, PlanningScene
-from scl.execution.push import PushConfig, plan_pushes
+from scl.execution.push import PushConfig, PushPlan, plan_pushes
 from scl.execution.regrasp import RouteFinder, SearchConfig
 from scl.execution.result import (
     IN_PLACE_ORIENTATION,
@@ -1053,57 +1053,64 @@ class Episode:
             and self.pushes[oid] < self.cfg.max_pushes_per_object
         )
 
-    def _push(
+    def _choose_push(
         self, i: int, oid: int, goal: Pose, supports: tuple[int, ...]
-    ) -> Generator[None, None, bool]:
-        """Closed loop, no route for ``oid`` where it lies on the table: push it towards arm
-        ``i``'s base (:mod:`scl.execution.push`), along the first checked push after which a
-        route exists from where the push should leave it; then look. Whether it was pushed."""
-        arm, cfg = self.arms[i], self.cfg.leg
+    ) -> PushPlan | str:
+        """The first checked push of ``oid`` towards arm ``i`` (:mod:`scl.execution.push`)
+        after which the route search finds a route (at most ``push_routes_tried`` searched),
+        or why there is none."""
+        arm = self.arms[i]
         poses, shapes = self._sync_scene(i)
-        q_now = arm.joint_positions()
-        chosen, why, tried = None, "no push keeps the margins", 0
-        pushes = plan_pushes(
+        why, tried = "no push keeps the margins", 0
+        for candidate in plan_pushes(
             arm,
             i,
             self.scene,
-            q_now,
+            arm.joint_positions(),
             oid,
             self.shapes[oid],
             self.belief[oid],
             self.cfg.push,
-            cfg,
+            self.cfg.leg,
             self.cfg.margins,
-        )
-        for candidate in pushes:
+        ):
             if isinstance(candidate, str):
                 why = candidate
                 continue
             if tried >= self.cfg.push_routes_tried:
                 break
             tried += 1
-            self.scene.move_object(oid, candidate.expected_pose)
-            after = {**poses, oid: candidate.expected_pose}
-            route = self.finders[i].find(
-                candidate.q_above_rad,
-                oid,
-                self.shapes[oid],
-                candidate.expected_pose,
-                True,
-                goal,
-                supports,
-                after,
-                shapes,
-            )
-            self.scene.move_object(oid, self.belief[oid])
-            if isinstance(route, str):
-                why = f"no route after the push: {route}"
-                continue
-            chosen = candidate
-            break
-        if chosen is None:
-            self.events.append(f"t={self._now_s():.2f}s object {oid}: not pushed: {why[:200]}")
+            after = candidate.expected_pose
+            self.scene.move_object(oid, after)
+            try:
+                route = self.finders[i].find(
+                    candidate.q_above_rad,
+                    oid,
+                    self.shapes[oid],
+                    after,
+                    True,
+                    goal,
+                    supports,
+                    {**poses, oid: after},
+                    shapes,
+                )
+            finally:
+                self.scene.move_object(oid, self.belief[oid])
+            if not isinstance(route, str):
+                return candidate
+            why = f"no route after the push: {route}"
+        return why
+
+    def _push(
+        self, i: int, oid: int, goal: Pose, supports: tuple[int, ...]
+    ) -> Generator[None, None, bool]:
+        """Closed loop, no route for ``oid`` where it lies on the table: push it towards arm
+        ``i``'s base along :meth:`_choose_push`'s line, then look. Whether it was pushed."""
+        chosen = self._choose_push(i, oid, goal, supports)
+        if isinstance(chosen, str):
+            self.events.append(f"t={self._now_s():.2f}s object {oid}: not pushed: {chosen[:200]}")
             return False
+        arm, cfg, speed = self.arms[i], self.cfg.leg, self.cfg.push.speed_m_s
         self.pushes[oid] += 1
         start = self._now_s()
         moves = (
@@ -1113,12 +1120,8 @@ class Episode:
             lambda: linear_trajectory(
                 arm, arm.joint_positions(), chosen.tool_start, cfg.descend_speed_m_s
             ),
-            lambda: linear_trajectory(
-                arm, arm.joint_positions(), chosen.tool_end, self.cfg.push.speed_m_s
-            ),
-            lambda: linear_trajectory(
-                arm, arm.joint_positions(), chosen.tool_back, self.cfg.push.speed_m_s
-            ),
+            lambda: linear_trajectory(arm, arm.joint_positions(), chosen.tool_end, speed),
+            lambda: linear_trajectory(arm, arm.joint_positions(), chosen.tool_back, speed),
             lambda: linear_trajectory(
                 arm, arm.joint_positions(), chosen.tool_above_back, cfg.lift_speed_m_s
             ),

@@ -1,0 +1,99 @@
+"""Pushes towards the arm (scl.execution.push): the line, its checks and the expected pose."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from scl.core.geometry import Pose, quat_from_axis_angle, quat_multiply, yaw_quat
+from scl.execution.legs import LegConfig
+from scl.execution.planning_scene import Margins, PlanningScene
+from scl.execution.push import PushConfig, PushPlan, plan_pushes
+from scl.sim.robot.arm import UR5eArm
+from scl.sim.robot.ur5e_model import ANGLED_SUCTION_TOOL, UR5eSpec
+
+BASE = Pose.from_arrays([-0.5, 0.0, 0.0], tuple(float(v) for v in yaw_quat(math.pi)))
+NOTCH_UP = tuple(
+    float(v) for v in quat_multiply(yaw_quat(0.3), quat_from_axis_angle([0, 1, 0], -math.pi / 2))
+)
+
+
+@pytest.fixture
+def arm_and_scene():
+    spec = UR5eSpec(tool=ANGLED_SUCTION_TOOL)
+    client = p.connect(p.DIRECT)
+    arm = UR5eArm(client, BASE, spec=spec)
+    scene = PlanningScene(spec, (BASE,))
+    q = arm.solve_ik(
+        Pose.from_arrays([-0.1, 0.0, 0.3], (1.0, 0.0, 0.0, 0.0)), arm.joint_positions()
+    )
+    assert q is not None
+    arm.set_joint_positions(q)
+    yield arm, scene
+    scene.close()
+    p.disconnect(client)
+
+
+def _pushes(arm, scene, poses: dict[int, Pose], shapes: dict[int, str]):
+    scene.sync_objects(shapes, poses)
+    return list(
+        plan_pushes(
+            arm,
+            0,
+            scene,
+            arm.joint_positions(),
+            0,
+            shapes[0],
+            poses[0],
+            PushConfig(),
+            LegConfig(),
+            Margins(),
+        )
+    )
+
+
+def test_a_lone_block_is_pushed_straight_at_the_base(arm_and_scene) -> None:
+    arm, scene = arm_and_scene
+    block = Pose.from_arrays([0.15, 0.35, 0.015], NOTCH_UP)
+    candidates = _pushes(arm, scene, {0: block}, {0: "ccuboid"})
+    first = candidates[0]
+    assert isinstance(first, PushPlan), first
+    base_xy = BASE.position_array[:2]
+    after = float(np.linalg.norm(first.expected_pose.position_array[:2] - base_xy))
+    assert after == pytest.approx(PushConfig().reach_after_m, abs=1e-6)
+    # The cup starts behind the block's far side, low, and moves at the base.
+    start, end = first.tool_start.position_array, first.tool_end.position_array
+    assert start[2] == pytest.approx(PushConfig().cup_height_m)
+    assert np.linalg.norm(start[:2] - base_xy) > np.linalg.norm(block.position_array[:2] - base_xy)
+    toward = (base_xy - block.position_array[:2]) / np.linalg.norm(
+        base_xy - block.position_array[:2]
+    )
+    direction = (end[:2] - start[:2]) / np.linalg.norm(end[:2] - start[:2])
+    assert float(direction @ toward) == pytest.approx(1.0, abs=1e-9)
+
+
+def test_a_neighbour_on_the_line_turns_the_push(arm_and_scene) -> None:
+    arm, scene = arm_and_scene
+    block = Pose.from_arrays([0.15, 0.35, 0.015], NOTCH_UP)
+    base_xy = BASE.position_array[:2]
+    toward = (base_xy - block.position_array[:2]) / np.linalg.norm(
+        base_xy - block.position_array[:2]
+    )
+    on_line = block.position_array[:2] + toward * 0.12
+    cube = Pose.from_arrays([on_line[0], on_line[1], 0.015], (0.0, 0.0, 0.0, 1.0))
+    candidates = _pushes(arm, scene, {0: block, 1: cube}, {0: "ccuboid", 1: "cube"})
+    straight = candidates[: len(PushConfig().fractions)]
+    assert all(isinstance(c, str) and "hits object 1" in c for c in straight), straight
+    turned = next(c for c in candidates if isinstance(c, PushPlan))
+    direction = turned.tool_end.position_array[:2] - turned.tool_start.position_array[:2]
+    assert float(direction @ toward) / np.linalg.norm(direction) < 0.99
+
+
+def test_no_push_for_a_block_near_the_base(arm_and_scene) -> None:
+    arm, scene = arm_and_scene
+    near = Pose.from_arrays([-0.05, 0.1, 0.015], NOTCH_UP)
+    candidates = _pushes(arm, scene, {0: near}, {0: "ccuboid"})
+    assert candidates and all(isinstance(c, str) for c in candidates)
