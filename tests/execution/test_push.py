@@ -11,7 +11,7 @@ import pytest
 from scl.core.geometry import Pose, quat_from_axis_angle, quat_multiply, yaw_quat
 from scl.execution.legs import LegConfig
 from scl.execution.planning_scene import Margins, PlanningScene
-from scl.execution.push import PushConfig, PushPlan, plan_pushes
+from scl.execution.push import PushConfig, PushPlan, plan_pushes, rests_on_a_face
 from scl.sim.robot.arm import UR5eArm
 from scl.sim.robot.ur5e_model import ANGLED_SUCTION_TOOL, UR5eSpec
 
@@ -97,3 +97,16 @@ def test_no_push_for_a_block_near_the_base(arm_and_scene) -> None:
     near = Pose.from_arrays([-0.05, 0.1, 0.015], NOTCH_UP)
     candidates = _pushes(arm, scene, {0: near}, {0: "ccuboid"})
     assert candidates and all(isinstance(c, str) for c in candidates)
+
+
+def test_an_object_that_would_roll_is_not_pushed(arm_and_scene) -> None:
+    """A cylinder lying on its side touches the table along a line: pushed, it rolls away
+    (in the faults suite's scene 24 one rolled into the arm's base)."""
+    arm, scene = arm_and_scene
+    lying = tuple(float(v) for v in quat_from_axis_angle([1, 0, 0], math.pi / 2))
+    cylinder = Pose.from_arrays([0.15, 0.35, 0.015], lying)
+    assert not rests_on_a_face("cylinder", cylinder)
+    assert rests_on_a_face("cylinder", Pose.from_arrays([0.15, 0.35, 0.03], (0, 0, 0, 1)))
+    assert rests_on_a_face("ccuboid", Pose.from_arrays([0.15, 0.35, 0.015], NOTCH_UP))
+    candidates = _pushes(arm, scene, {0: cylinder}, {0: "cylinder"})
+    assert len(candidates) == 1 and "roll" in candidates[0]

@@ -87,6 +87,23 @@ def _cup_down(xy: FloatArray, z: float, heading_rad: float) -> Pose:
     return Pose.from_arrays(np.array([xy[0], xy[1], z]), quat_multiply(turn, down))
 
 
+def rests_on_a_face(
+    shape: str, pose: Pose, band_m: float = 0.001, min_width_m: float = 0.01
+) -> bool:
+    """Whether ``shape`` at ``pose`` stands on a flat face (its lowest vertices, within
+    ``band_m``, span at least ``min_width_m`` in every horizontal direction): a push slides it.
+    A cylinder on its side touches the table along a line and would roll away instead (a
+    pushed one rolled into the arm's base)."""
+    vertices = pose.transform_points(get_class(shape).mesh.vertices)
+    low = vertices[vertices[:, 2] < vertices[:, 2].min() + band_m][:, :2]
+    if len(low) < 3:
+        return False
+    centred = low - low.mean(axis=0)
+    _, axes = np.linalg.eigh(centred.T @ centred)
+    widths = np.ptp(centred @ axes, axis=0)
+    return float(widths.min()) >= min_width_m
+
+
 def _push_length(centre: FloatArray, base_xy: FloatArray, u: FloatArray, reach_m: float) -> float:
     """How far along ``u`` the centre must move to come within ``reach_m`` of the base (as
     near as the line passes when it never does)."""
@@ -112,8 +129,11 @@ def plan_pushes(
     """Pushes of ``object_id`` (believed at ``pose``, on the table) towards the arm's base
     whose every configuration keeps the margins — straight at the base first, then turned by
     ``config.turns_rad``, each as far as ``reach_after_m`` and then shorter — or why each
-    candidate fails. The scene must hold the other objects at their believed poses and
-    ``object_id`` at ``pose``; it is left so."""
+    candidate fails (only objects that stand on a flat face are pushed). The scene must hold
+    the other objects at their believed poses and ``object_id`` at ``pose``; it is left so."""
+    if not rests_on_a_face(shape, pose):
+        yield "it does not stand on a flat face (it would roll)"
+        return
     base_xy = arm.base_pose.position_array[:2]
     centre = pose.position_array[:2]
     radial = base_xy - centre
