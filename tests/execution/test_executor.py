@@ -74,6 +74,16 @@ def _generated_open_scene(index: int, objects: tuple[int, int] = (8, 10)):
     return target, generate_initial_layout(target, scene_seed(7, "test", index, "layout"))
 
 
+def _place_first(plan, initial, target) -> dict[int, tuple[int, ...]]:
+    """The executor's extra order (object → objects to place before it), found at setup."""
+    episode = Episode(plan, initial, target)
+    episode._setup()
+    try:
+        return dict(episode.place_first)
+    finally:
+        episode._close()
+
+
 def test_an_upright_roof_is_picked_by_its_small_end_face() -> None:
     """The open benchmark suite's scene 97 (seed 7): a roof standing in the staging area offers
     only its end faces (8.5 mm above the table, the cup horizontal). Most cup rotations there
@@ -95,12 +105,7 @@ def test_a_neighbour_over_the_goal_is_placed_after_the_object_it_blocks() -> Non
     off-centre site was swung into the wrist and knocked out of the cup)."""
     target, initial = _generated_open_scene(27)
     plan = ground_truth_plan(target, initial)
-    episode = Episode(plan, initial, target)
-    episode._setup()
-    try:
-        constrained = dict(episode.place_first)
-    finally:
-        episode._close()
+    constrained = _place_first(plan, initial, target)
     assert constrained, "scene 27 has a blocked descent"
     result = execute_plan(plan, initial, target)
     placed = [a.object_id for a in result.actions if a.kind == "place" and a.success]
@@ -121,12 +126,7 @@ def test_an_object_whose_releases_a_neighbour_would_block_is_placed_first() -> N
     target, initial = _generated_open_scene(187)
     plan = ground_truth_plan(target, initial)
     roof = next(o.id for o in initial.objects if o.shape == "roof")
-    episode = Episode(plan, initial, target)
-    episode._setup()
-    try:
-        constrained = dict(episode.place_first)
-    finally:
-        episode._close()
+    constrained = _place_first(plan, initial, target)
     assert roof in constrained.get(2, ())
     result = execute_plan(plan, initial, target)
     assert result.success, (result.events, result.actions)

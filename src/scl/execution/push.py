@@ -114,6 +114,38 @@ def _push_length(centre: FloatArray, base_xy: FloatArray, u: FloatArray, reach_m
     return -b - math.sqrt(disc) if disc >= 0.0 else -b
 
 
+@dataclass(frozen=True)
+class _Problem:
+    """What every candidate push of one object shares: the arm, the scene, the object."""
+
+    arm: UR5eArm
+    arm_index: int
+    scene: PlanningScene
+    q_start_rad: FloatArray
+    object_id: int
+    shape: str
+    pose: Pose
+    config: PushConfig
+    leg_config: LegConfig
+    margins: Margins
+
+    def clear(self, q: FloatArray) -> str | None:
+        """The planning-scene check away from the pushed object."""
+        return self.scene.check(self.arm_index, q, margins=self.margins)
+
+    def clear_touching(self, q: FloatArray) -> str | None:
+        """The check with the cup against the pushed object: only the cup and neck may touch
+        it."""
+        reason = self.scene.check(
+            self.arm_index, q, margins=self.margins, tool_ignore_objects=(self.object_id,)
+        )
+        if reason is None and not self.scene.only_cup_touches(
+            self.arm_index, q, self.object_id, self.margins.arm_object
+        ):
+            reason = "the tube would touch the pushed object"
+        return reason
+
+
 def plan_pushes(
     arm: UR5eArm,
     arm_index: int,
@@ -134,13 +166,15 @@ def plan_pushes(
     if not rests_on_a_face(shape, pose):
         yield "it does not stand on a flat face (it would roll)"
         return
+    problem = _Problem(
+        arm, arm_index, scene, q_start_rad, object_id, shape, pose, config, leg_config, margins
+    )
     base_xy = arm.base_pose.position_array[:2]
     centre = pose.position_array[:2]
     radial = base_xy - centre
     radial /= max(float(np.linalg.norm(radial)), 1e-9)
     vertices = pose.transform_points(get_class(shape).mesh.vertices)
     top = object_top_z(shape, pose)
-    accept = upright(arm)
     for turn in config.turns_rad:
         c, s = math.cos(turn), math.sin(turn)
         toward = np.array([c * radial[0] - s * radial[1], s * radial[0] + c * radial[1]])
@@ -153,178 +187,114 @@ def plan_pushes(
                 yield f"a push {length:.3f} m long would not bring it nearer"
                 continue
             end_xy = start_xy + toward * (length + config.gap_m)
-            expected = _shifted(pose, toward * length)
-            yield _first_clear_heading(
-                arm,
-                arm_index,
-                scene,
-                q_start_rad,
-                accept,
-                (start_xy, end_xy, top),
-                object_id,
-                shape,
-                pose,
-                expected,
-                toward,
-                config,
-                leg_config,
-                margins,
-            )
+            yield _first_clear_heading(problem, start_xy, end_xy, top, toward, length)
 
 
 def _first_clear_heading(
-    arm: UR5eArm,
-    arm_index: int,
-    scene: PlanningScene,
-    q_start_rad: FloatArray,
-    accept,
-    line: tuple[FloatArray, FloatArray, float],
-    object_id: int,
-    shape: str,
-    pose: Pose,
-    expected: Pose,
+    problem: _Problem,
+    start_xy: FloatArray,
+    end_xy: FloatArray,
+    top_z: float,
     toward: FloatArray,
-    config: PushConfig,
-    leg_config: LegConfig,
-    margins: Margins,
+    length: float,
 ) -> PushPlan | str:
-    """The push along ``line`` (start and end of the cup, the object's top) with the first cup
-    heading whose motions are all clear, or why none is."""
-    start_xy, end_xy, top = line
+    """The push of the cup from ``start_xy`` to ``end_xy`` (``length`` of it moving the object
+    along ``toward``; ``top_z``: the object's top) with the first cup heading whose motions are
+    all clear, or why none is."""
+    config = problem.config
+    expected = _shifted(problem.pose, toward * length)
+    accept = upright(problem.arm)
+    back_xy = end_xy - toward * config.gap_m
     last = "no IK solution above the push's start"
     for k in range(config.headings):
         heading = 2.0 * math.pi * k / config.headings
-        tool_start = _cup_down(start_xy, config.cup_height_m, heading)
-        tool_above = _cup_down(start_xy, top + config.hover_above_m, heading)
-        tool_end = _cup_down(end_xy, config.cup_height_m, heading)
-        back_xy = end_xy - toward * config.gap_m
-        tool_back = _cup_down(back_xy, config.cup_height_m, heading)
-        tool_above_back = _cup_down(back_xy, top + config.hover_above_m, heading)
-        q_above = arm.solve_ik(tool_above, q_start_rad, accept=accept)
+        low, high = config.cup_height_m, top_z + config.hover_above_m
+        tools = (
+            _cup_down(start_xy, low, heading),
+            _cup_down(end_xy, low, heading),
+            _cup_down(back_xy, low, heading),
+            _cup_down(back_xy, high, heading),
+        )
+        tool_above = _cup_down(start_xy, high, heading)
+        q_above = problem.arm.solve_ik(tool_above, problem.q_start_rad, accept=accept)
         if q_above is None:
             continue
-        checked = _check_push(
-            arm,
-            arm_index,
-            scene,
-            q_start_rad,
-            q_above,
-            (tool_start, tool_end, tool_back, tool_above_back),
-            object_id,
-            shape,
-            pose,
-            expected,
-            toward,
-            config,
-            leg_config,
-            margins,
-        )
+        checked = _check_push(problem, q_above, tools, expected, toward)
         if isinstance(checked, str):
             last = checked
             continue
-        return PushPlan(
-            object_id,
-            q_above,
-            checked,
-            tool_start,
-            tool_end,
-            tool_back,
-            tool_above_back,
-            expected,
-        )
+        return PushPlan(problem.object_id, q_above, checked, *tools, expected)
     return last
 
 
 def _check_push(
-    arm: UR5eArm,
-    arm_index: int,
-    scene: PlanningScene,
-    q_start_rad: FloatArray,
+    problem: _Problem,
     q_above: FloatArray,
     tools: tuple[Pose, Pose, Pose, Pose],
-    object_id: int,
-    shape: str,
-    pose: Pose,
     expected: Pose,
     toward: FloatArray,
-    config: PushConfig,
-    leg_config: LegConfig,
-    margins: Margins,
 ) -> FloatArray | str:
     """The configuration at the push's start when every motion of it is clear, else why not."""
+    arm, scene, config, legs = problem.arm, problem.scene, problem.config, problem.leg_config
+    oid, pose = problem.object_id, problem.pose
     tool_start, tool_end, tool_back, tool_above_back = tools
-    every = leg_config.check_every_steps
-    to_above = joint_trajectory(arm, q_start_rad, q_above, leg_config.joint_speed_rad_s)
+    every = legs.check_every_steps
+    to_above = joint_trajectory(arm, problem.q_start_rad, q_above, legs.joint_speed_rad_s)
     for q in to_above.samples(every):
-        reason = scene.check(arm_index, q, margins=margins)
+        reason = problem.clear(q)
         if reason is not None:
             return f"to the push: {reason}"
-    down = linear_trajectory(arm, q_above, tool_start, leg_config.descend_speed_m_s)
+    down = linear_trajectory(arm, q_above, tool_start, legs.descend_speed_m_s)
     if isinstance(down, str):
         return f"down to the push: {down}"
     for q in down.samples(every):
-        reason = scene.check(arm_index, q, margins=margins)
+        reason = problem.clear(q)
         if reason is not None:
             return f"down to the push: {reason}"
     push = linear_trajectory(arm, down.final_q_rad, tool_end, config.speed_m_s)
     if isinstance(push, str):
         return f"push: {push}"
-    reason = _check_pushing(
-        arm_index, scene, push, object_id, shape, pose, tool_start, toward, config, margins
-    )
-    scene.move_object(object_id, pose)
+    reason = _check_pushing(problem, push, tool_start, toward)
+    scene.move_object(oid, pose)
     if reason is not None:
         return f"push: {reason}"
     back = linear_trajectory(arm, push.final_q_rad, tool_back, config.speed_m_s)
     if isinstance(back, str):
         return f"back from the push: {back}"
-    up = linear_trajectory(arm, back.final_q_rad, tool_above_back, leg_config.lift_speed_m_s)
+    up = linear_trajectory(arm, back.final_q_rad, tool_above_back, legs.lift_speed_m_s)
     if isinstance(up, str):
         return f"up from the push: {up}"
-    scene.move_object(object_id, expected)
+    scene.move_object(oid, expected)
     try:
         for q in back.samples(every):
-            reason = scene.check(arm_index, q, margins=margins, tool_ignore_objects=(object_id,))
-            if reason is None and not scene.only_cup_touches(
-                arm_index, q, object_id, margins.arm_object
-            ):
-                reason = "the tube would touch the pushed object"
+            reason = problem.clear_touching(q)
             if reason is not None:
                 return f"back from the push: {reason}"
         for q in up.samples(every)[1:]:
-            reason = scene.check(arm_index, q, margins=margins)
+            reason = problem.clear(q)
             if reason is not None:
                 return f"up from the push: {reason}"
     finally:
-        scene.move_object(object_id, pose)
+        scene.move_object(oid, pose)
     return down.final_q_rad
 
 
 def _check_pushing(
-    arm_index: int,
-    scene: PlanningScene,
-    push: Trajectory,
-    object_id: int,
-    shape: str,
-    pose: Pose,
-    tool_start: Pose,
-    toward: FloatArray,
-    config: PushConfig,
-    margins: Margins,
+    problem: _Problem, push: Trajectory, tool_start: Pose, toward: FloatArray
 ) -> str | None:
     """Check the push line, the object moved with the cup once the gap is closed."""
+    scene, config, oid = problem.scene, problem.config, problem.object_id
     step = max(1, round(config.check_every_m / config.speed_m_s * 240.0))
     start_xy = tool_start.position_array[:2]
     for q in push.samples(step):
-        travelled = float((scene.tool_matrix(arm_index, q)[:2, 3] - start_xy) @ toward)
-        moved = _shifted(pose, toward * max(0.0, travelled - config.gap_m))
-        scene.move_object(object_id, moved)
-        reason = scene.check(arm_index, q, margins=margins, tool_ignore_objects=(object_id,))
+        travelled = float((scene.tool_matrix(problem.arm_index, q)[:2, 3] - start_xy) @ toward)
+        moved = _shifted(problem.pose, toward * max(0.0, travelled - config.gap_m))
+        scene.move_object(oid, moved)
+        reason = problem.clear_touching(q)
         if reason is not None:
             return reason
-        if not scene.only_cup_touches(arm_index, q, object_id, margins.arm_object):
-            return "the tube would touch the pushed object"
-        hits = [o for o in scene.near_objects(shape, moved, margins.held_object) if o != object_id]
+        near = scene.near_objects(problem.shape, moved, problem.margins.held_object)
+        hits = [o for o in near if o != oid]
         if hits:
             return f"pushed object hits object {hits[0]}"
     return None
