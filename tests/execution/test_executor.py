@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import replace
 
 import pytest
@@ -161,6 +162,66 @@ def test_closed_loop_pushes_an_object_no_grasp_reaches() -> None:
     assert pushes and all(a.object_id == 7 and a.success for a in pushes), result.actions
     assert result.summary()["actions"]["push"] == len(pushes)
     assert result.success, (result.failure, result.events[-3:])
+
+
+def test_closed_loop_takes_a_blocking_neighbour_off_and_puts_it_back() -> None:
+    """The closed-large suite's scene 64 (seed 7, 22 objects): the cylinder 17's every release
+    the pick allows brings the wrist into a placed neighbour, and it was never placed (no push
+    helps). The closed loop takes the neighbour whose absence gives a route (and which has a
+    route back) off the structure, places the cylinder, then places the neighbour again."""
+    target, initial = _generated_open_scene(64, objects=(20, 25))
+    result = execute_plan(
+        ground_truth_plan(target, initial), initial, target, ExecutorConfig(closed_loop=True)
+    )
+    taken = [e for e in result.events if "object 17: no route" in e and "first take" in e]
+    assert taken, result.events
+    neighbour = int(taken[0].split("first take ")[1].split()[0])
+    done = [(a.object_id, a.kind) for a in result.actions if a.success]
+    assert (neighbour, "clear") in done
+    cleared = done.index((neighbour, "clear"))
+    placed_17 = next(k for k, (o, kind) in enumerate(done) if o == 17 and kind != "clear")
+    back = next(k for k, (o, _) in enumerate(done) if o == neighbour and k > cleared)
+    assert cleared < placed_17 < back
+    assert result.success, (result.failure, result.events[-3:])
+
+
+def _faults_suite_episode(index: int):
+    """The faults benchmark suite's episode ``index`` (seed 7: its scene, faults and seed)."""
+    target, initial = _generated_open_scene(index)
+    faults = FaultConfig(
+        grip_loss_probability=0.05,
+        nudges=1,
+        placement_noise_position_m=0.002,
+        placement_noise_yaw_rad=math.radians(1.0),
+        seed=index,
+    )
+    plan = ground_truth_plan(target, initial)
+    return execute_plan(plan, initial, target, ExecutorConfig(closed_loop=True), faults=faults)
+
+
+def test_a_block_taken_off_a_dropped_one_waits_until_that_is_placed() -> None:
+    """The faults suite's scene 47 (seed 7): pyramid 0, dropped by an injected grip loss, lies
+    among the first level under the placed tcuboid 3 (not one of its supports). The closed
+    loop cleared 3 off it, but 3 came first in the plan's order and went back onto the
+    pyramid, four times, until the closed loop gave up. Now 3 waits until 0 has been placed."""
+    result = _faults_suite_episode(47)
+    assert result.faults["grip_losses"] >= 1
+    done = [(a.object_id, a.kind) for a in result.actions if a.success]
+    cleared = done.index((3, "clear"))
+    placed_0 = next(k for k, (o, _) in enumerate(done) if o == 0 and k > cleared)
+    back = next(k for k, (o, _) in enumerate(done) if o == 3 and k > cleared)
+    assert placed_0 < back, done
+    assert sum(1 for o, kind in done if (o, kind) == (3, "clear")) == 1
+    assert result.success, (result.failure, result.events)
+
+
+def test_a_retreat_ending_at_a_singularity_is_shortened() -> None:
+    """The faults suite's scene 61 (seed 7): the straight retreat after placing object 1 ends
+    at a singularity; the arm stayed with its cup touching the block, and no later route could
+    start. A shorter straight retreat gets it clear, and the structure is built."""
+    result = _faults_suite_episode(61)
+    assert any("retreat after placing object 1" in e and "trying 50%" in e for e in result.events)
+    assert result.success, (result.failure, result.events)
 
 
 def test_closed_loop_looks_once_more_when_all_work_is_done(stack_pair) -> None:

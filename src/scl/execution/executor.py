@@ -223,6 +223,16 @@ class ExecutorConfig:
     """Closed loop: an object on the table with no route is pushed towards the arm (at most
     ``max_pushes_per_object`` times), along the first of the checked pushes — at most
     ``push_routes_tried`` searched — after which the route search finds a route."""
+    max_unbuilds_per_object: int = 1
+    unbuild_radius_m: float = 0.3
+    unbuild_probes: int = 6
+    """Closed loop: an object with no route (and no push that gives one), deferred once
+    before or the last work left, may have one placed neighbour — within ``unbuild_radius_m``
+    of its pick or goal, nothing resting on it, not one it must be placed after; the nearest
+    ``unbuild_probes`` searched — taken off the structure to the table when the route search
+    without it finds a route for the object, and one for the neighbour back to its goal after
+    it; the neighbour is placed again after the object (at most ``max_unbuilds_per_object``
+    times an object)."""
     release_order: bool = True
     """Place an object before the neighbours that would block every release of it
     (:func:`~scl.execution.order.release_blockers`)."""
@@ -453,6 +463,12 @@ class Episode:
         self.retry_after: dict[int, int] = {}
         """Object without a route → the number of actions after which it is tried again."""
         self.pushes: dict[int, int] = {oid: 0 for oid in self.goal}
+        self.unbuilds: dict[int, int] = {oid: 0 for oid in self.goal}
+        self.unbuilt_for: dict[int, list[int]] = {oid: [] for oid in self.goal}
+        """Object → the neighbours taken off the structure or off it for it (they wait until it
+        is placed)."""
+        self.unbuild_kind: dict[int, str] = {}
+        """Neighbour to be taken off (its clear not yet done) → its task kind before."""
         self.active: dict[int, int | None] = {i: None for i in range(len(self.arms))}
         self.active_goals: dict[int, list[Pose]] = {i: [] for i in range(len(self.arms))}
         self.placing: dict[int, np.ndarray] = {}
@@ -775,6 +791,15 @@ class Episode:
                         f"t={self._now_s():.2f}s object {oid}: first move {blockers} out of the way"
                     )
                     self.pending_clear.extend(b for b in blockers if b not in self.pending_clear)
+                    before = self._placed_before(oid)
+                    for b in blockers:  # placed in the plan's order, they could go back
+                        if b not in before and b not in self.unbuilt_for[oid]:
+                            self.unbuilt_for[oid].append(b)
+                            self.place_first[b] = (*self.place_first.get(b, ()), oid)
+                    if set(blockers) & before:
+                        # It holds up what it is to stand on (a dropped block under a placed
+                        # one): out of the way itself, or that one goes back onto it.
+                        self.pending_clear.append(oid)
                     return self._clear_task(self.pending_clear.pop(0))
             ready.append(step)
         if len(self.arms) > 1:
@@ -818,12 +843,16 @@ class Episode:
                 return False
         return True
 
-    def _clear_task(self, oid: int) -> _Task:
-        """Move ``oid`` off what it stands on, to the table, keeping its orientation."""
+    def _clear_goal(self, oid: int) -> Pose:
+        """Where a clear puts ``oid``: the first free table spot near it, same face down."""
         pose = self.belief[oid]
         spots = self.finders[0].free_spots(self.belief, oid, pose.position_array[:2])
         xy = spots[0] if spots else np.array([0.0, -0.3])
-        goal = self._table_pose_like(oid, pose, xy)
+        return self._table_pose_like(oid, pose, xy)
+
+    def _clear_task(self, oid: int) -> _Task:
+        """Move ``oid`` off what it stands on, to the table, keeping its orientation."""
+        goal = self._clear_goal(oid)
         if self.status.get(oid) == "placed":
             self.status[oid] = "todo"
             self.kind[oid] = "correction"
@@ -1145,12 +1174,122 @@ class Episode:
         )
         return True
 
+    def _may_unbuild(self, oid: int) -> bool:
+        """Closed loop: once waiting has not helped (deferred before), or at once when nothing
+        else is left to do (a deferral would end the episode)."""
+        if not self.cfg.closed_loop or self.unbuilds[oid] >= self.cfg.max_unbuilds_per_object:
+            return False
+        others = any(st in ("todo", "active") for o, st in self.status.items() if o != oid)
+        return self.no_routes.get(oid, 0) >= 1 or not (others or self.pending_clear)
+
+    def _unbuild_candidates(self, oid: int, goal: Pose, supports: tuple[int, ...]) -> list[int]:
+        """Placed neighbours that could be taken off the structure for ``oid``: near its pick
+        or goal, nothing resting on them, not its supports; nearest first."""
+        here = [self.belief[oid].position_array[:2], goal.position_array[:2]]
+        before = self._placed_before(oid)
+        near = []
+        for b, st in self.status.items():
+            if b == oid or st != "placed" or b in before or self._held_by_any(b):
+                continue
+            xy = self.belief[b].position_array[:2]
+            d = min(float(np.linalg.norm(xy - h)) for h in here)
+            if d <= self.cfg.unbuild_radius_m and not self._sitting_on(b):
+                near.append((d, b))
+        return [b for _, b in sorted(near)[: self.cfg.unbuild_probes]]
+
+    def _placed_before(self, oid: int) -> set[int]:
+        """Objects that must be placed before ``oid``: its supports and those of
+        ``place_first``, transitively (taking one off for ``oid`` would close a cycle)."""
+        seen: set[int] = set()
+        stack = [oid]
+        while stack:
+            x = stack.pop()
+            for y in (*self.supports.get(x, ()), *self.place_first.get(x, ())):
+                if y not in seen:
+                    seen.add(y)
+                    stack.append(y)
+        return seen
+
+    def _unbuild(self, i: int, oid: int, goal: Pose, supports: tuple[int, ...], why: str) -> bool:
+        """Closed loop, no route for ``oid``: take off the structure the first placed
+        neighbour (:meth:`_unbuild_candidates`) without which the route search finds a route
+        for ``oid``, and with ``oid`` at its goal one for the neighbour from the table back
+        to its own; it is cleared to the table now and placed again after ``oid``. Whether
+        one was."""
+        poses, shapes = self._sync_scene(i)
+        q = self.arms[i].joint_positions()
+        found = None
+        try:
+            for b in self._unbuild_candidates(oid, goal, supports):
+                without = {k: v for k, v in poses.items() if k != b}
+                start = self.belief[oid]
+                if not self._route_exists(
+                    i, q, oid, start, self._on_table(oid), goal, supports, without, shapes
+                ):
+                    continue
+                back = self._clear_goal(b)
+                if self._route_exists(
+                    i,
+                    q,
+                    b,
+                    back,
+                    True,
+                    self.goal[b],
+                    self.supports.get(b, ()),
+                    {**without, oid: goal},
+                    shapes,
+                ):
+                    found = b
+                    break
+        finally:
+            self.scene.sync_objects(shapes, poses)
+        if found is None:
+            return False
+        self.unbuilds[oid] += 1
+        self.unbuilt_for[oid].append(found)
+        self.unbuild_kind[found] = self.kind[found]
+        self.place_first[found] = (*self.place_first.get(found, ()), oid)
+        self.pending_clear.append(found)
+        self.status[oid] = "todo"
+        self.events.append(
+            f"t={self._now_s():.2f}s object {oid}: no route: {why[:200]}; first take {found} "
+            "off the structure (placed again after it)"
+        )
+        return True
+
+    def _route_exists(
+        self,
+        i: int,
+        q: np.ndarray,
+        oid: int,
+        start: Pose,
+        start_on_table: bool,
+        goal: Pose,
+        supports: tuple[int, ...],
+        poses: dict[int, Pose],
+        shapes: dict[int, str],
+    ) -> bool:
+        """Whether arm ``i``'s route search finds a route for ``oid`` among ``poses``."""
+        self.scene.sync_objects(shapes, poses)
+        route = self.finders[i].find(
+            q, oid, self.shapes[oid], start, start_on_table, goal, supports, poses, shapes
+        )
+        return not isinstance(route, str)
+
+    def _stop_waiting_for(self, oid: int, taken: list[int]) -> None:
+        """The neighbours ``taken`` off the structure for ``oid`` no longer wait for it."""
+        for b in taken:
+            self.place_first[b] = tuple(x for x in self.place_first[b] if x != oid)
+            self.unbuilt_for[oid].remove(b)
+
     def _defer(self, oid: int, reason: str) -> None:
         """No route for ``oid`` now: it waits until other actions have been done (moved
         neighbours may free its way; planning takes no simulated time, so trying again at once
         would find the same) — 1, 2, 4, … of them — at most ``max_no_route_retries`` times."""
         self.no_routes[oid] = self.no_routes.get(oid, 0) + 1
         self.events.append(f"t={self._now_s():.2f}s object {oid}: {reason}")
+        # Still no route: the neighbours taken off for it need not wait for it any longer.
+        self._stop_waiting_for(oid, list(self.unbuilt_for[oid]))
         if self.no_routes[oid] > self.cfg.max_no_route_retries:
             self.status[oid] = "failed"
         else:
@@ -1183,11 +1322,18 @@ class Episode:
         if isinstance(route, str):
             if task.kind == "clear":
                 self.events.append(f"object {oid}: cannot clear it: {route}")
+                if oid in self.unbuild_kind:  # taken off for another object: it stays put
+                    self.status[oid], self.kind[oid] = "placed", self.unbuild_kind.pop(oid)
+                    for other, taken in self.unbuilt_for.items():
+                        if oid in taken:
+                            self._stop_waiting_for(other, [oid])
                 return
             if self._may_push(oid):
                 pushed = yield from self._push(i, oid, goal, task.supports)
                 if pushed:
                     return
+            if self._may_unbuild(oid) and self._unbuild(i, oid, goal, task.supports, route):
+                return
             self._defer(oid, f"no route: {route}")
             return
         self.active_goals[i] = [leg.leg.place_pose for leg in route.legs]
@@ -1237,8 +1383,10 @@ class Episode:
             if k == len(legs) - 1:
                 break
         if task.kind == "clear":
+            self.unbuild_kind.pop(oid, None)
             return
         self.status[oid] = "placed"
+        self._stop_waiting_for(oid, list(self.unbuilt_for[oid]))
         self._final_places += 1
         self._maybe_nudge()
         if self.cfg.closed_loop:
@@ -1614,6 +1762,19 @@ class Episode:
         out = yield from self._move(
             i, linear_trajectory(arm, arm.joint_positions(), back, cfg.lift_speed_m_s)
         )
+        for share in (0.5, 0.25):
+            if out.success:
+                break
+            # A straight line back that ends at a singularity: a shorter one gets the cup off
+            # the released object all the same (left touching it, no later route would start).
+            self.events.append(
+                f"arm {i}: retreat after placing object {oid}: {out.reason}; "
+                f"trying {share:.0%} of it"
+            )
+            back = retreat_pose(arm.tool_pose(), share * cfg.retreat_m)
+            out = yield from self._move(
+                i, linear_trajectory(arm, arm.joint_positions(), back, cfg.lift_speed_m_s)
+            )
         if out.success:
             out = yield from self._move(
                 i,
