@@ -1182,9 +1182,10 @@ class Episode:
         others = any(st in ("todo", "active") for o, st in self.status.items() if o != oid)
         return self.no_routes.get(oid, 0) >= 1 or not (others or self.pending_clear)
 
-    def _unbuild_candidates(self, oid: int, goal: Pose, supports: tuple[int, ...]) -> list[int]:
+    def _unbuild_candidates(self, oid: int, goal: Pose) -> list[int]:
         """Placed neighbours that could be taken off the structure for ``oid``: near its pick
-        or goal, nothing resting on them, not its supports; nearest first."""
+        or goal, nothing resting on them, none it must be placed after (its supports among
+        them); nearest first."""
         here = [self.belief[oid].position_array[:2], goal.position_array[:2]]
         before = self._placed_before(oid)
         near = []
@@ -1220,7 +1221,7 @@ class Episode:
         q = self.arms[i].joint_positions()
         found = None
         try:
-            for b in self._unbuild_candidates(oid, goal, supports):
+            for b in self._unbuild_candidates(oid, goal):
                 without = {k: v for k, v in poses.items() if k != b}
                 start = self.belief[oid]
                 if not self._route_exists(
