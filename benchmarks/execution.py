@@ -111,13 +111,7 @@ def run_episode(job: tuple[str, int, int]) -> dict:
         record["levels"] = [s.level for s in plan.steps]
         faults = None
         if spec["faults"]:
-            faults = FaultConfig(
-                grip_loss_probability=0.05,
-                nudges=1,
-                placement_noise_position_m=0.002,
-                placement_noise_yaw_rad=math.radians(1.0),
-                seed=index,
-            )
+            faults = FaultConfig.issue_setting(index)
         if spec["arms"] == 2:
             one = execute_plan(plan, initial, target, ExecutorConfig(arms=1))
             two = execute_plan(plan, initial, target, ExecutorConfig(arms=2))

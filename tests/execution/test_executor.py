@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import replace
 
 import pytest
@@ -188,13 +187,7 @@ def test_closed_loop_takes_a_blocking_neighbour_off_and_puts_it_back() -> None:
 def _faults_suite_episode(index: int):
     """The faults benchmark suite's episode ``index`` (seed 7: its scene, faults and seed)."""
     target, initial = _generated_open_scene(index)
-    faults = FaultConfig(
-        grip_loss_probability=0.05,
-        nudges=1,
-        placement_noise_position_m=0.002,
-        placement_noise_yaw_rad=math.radians(1.0),
-        seed=index,
-    )
+    faults = FaultConfig.issue_setting(index)
     plan = ground_truth_plan(target, initial)
     return execute_plan(plan, initial, target, ExecutorConfig(closed_loop=True), faults=faults)
 

@@ -145,6 +145,18 @@ class FaultConfig:
     placement_noise_yaw_rad: float = 0.0
     seed: int = 0
 
+    @classmethod
+    def issue_setting(cls, seed: int) -> FaultConfig:
+        """The faults benchmark's setting (issue 5): grip loss p = 0.05 per transport, one
+        nudge, 2 mm / 1° placement noise."""
+        return cls(
+            grip_loss_probability=0.05,
+            nudges=1,
+            placement_noise_position_m=0.002,
+            placement_noise_yaw_rad=math.radians(1.0),
+            seed=seed,
+        )
+
 
 @dataclass(frozen=True)
 class ExecutorConfig:
