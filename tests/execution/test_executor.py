@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
 from scl.core.geometry import Pose
@@ -215,6 +216,53 @@ def test_a_retreat_ending_at_a_singularity_is_shortened() -> None:
     result = _faults_suite_episode(61)
     assert any("retreat after placing object 1" in e and "trying 50%" in e for e in result.events)
     assert result.success, (result.failure, result.events)
+
+
+def test_the_closed_loop_places_an_object_as_its_observed_supports_stand(stack_pair) -> None:
+    """A support observed a few millimetres off moves the goal of what rests on it by that
+    offset (at most ``follow_supports_max_m``); under ``follow_supports_min_m``, on the table
+    and in the open loop the goal stays."""
+    target, initial = stack_pair
+    plan = ground_truth_plan(target, initial)
+    cfg = ExecutorConfig(closed_loop=True)
+    episode = Episode(plan, initial, target, cfg)
+    episode._setup()
+    try:
+        bottom, top = plan.steps[0].initial_object, plan.steps[1].initial_object
+        supports = episode.supports[top]
+        assert supports == (bottom,)
+        goal = episode.goal[top]
+
+        def shifted(offset_xy):
+            g = episode.goal[bottom]
+            episode.belief[bottom] = Pose.from_arrays(
+                g.position_array + np.array([*offset_xy, 0.0]), g.orientation_array
+            )
+            moved = episode._following_supports(goal, supports)
+            assert np.allclose(moved.orientation_array, goal.orientation_array)
+            assert moved.position[2] == pytest.approx(goal.position[2])
+            return moved.position_array[:2] - goal.position_array[:2]
+
+        assert np.allclose(shifted((0.003, 0.0)), (0.003, 0.0))
+        assert np.allclose(shifted((0.0, -0.0005)), (0.0, 0.0))
+        far = shifted((0.006, 0.008))
+        assert np.linalg.norm(far) == pytest.approx(cfg.follow_supports_max_m)
+        assert np.allclose(far / np.linalg.norm(far), (0.6, 0.8))
+        assert episode._following_supports(episode.goal[bottom], ()) == episode.goal[bottom]
+        episode.cfg = ExecutorConfig(closed_loop=False)
+        assert np.allclose(shifted((0.003, 0.0)), (0.0, 0.0))
+    finally:
+        episode.world.close()
+
+
+def test_a_block_on_a_narrow_top_standing_off_is_placed_on_it() -> None:
+    """The faults suite's scene 182 (seed 7): scuboid 7 goes onto the 15 mm wide top of
+    tcuboid 5, which stands 6 mm off its goal (inside the in-place threshold). At its exact
+    goal the scuboid fell off, at every one of three corrections; placed as the tcuboid
+    stands, it stays."""
+    result = _faults_suite_episode(182)
+    assert result.success, (result.failure, result.events)
+    assert not any(a.object_id == 7 and a.kind == "correction" for a in result.actions)
 
 
 def test_closed_loop_looks_once_more_when_all_work_is_done(stack_pair) -> None:

@@ -177,6 +177,13 @@ class ExecutorConfig:
     such waypoints deviates from the line by micrometres)."""
     search: SearchConfig = field(default_factory=SearchConfig)
     margins: Margins = field(default_factory=Margins)
+    follow_supports_max_m: float = 0.004
+    follow_supports_min_m: float = 0.001
+    """Closed loop: an object is placed where its goal lies relative to its supports as they
+    were observed — shifted by their mean horizontal offset from their own goals when that is
+    at least ``follow_supports_min_m``, by at most ``follow_supports_max_m`` — so that it rests
+    on them as the target has it (a block on a 15 mm wide top that stood 6 mm off fell off
+    its exact goal at every try)."""
     correction_fraction: float = 0.8
     """Closed loop: re-place an object when its error exceeds this share of the contract's
     in-place thresholds (so later drift keeps it in place)."""
@@ -947,6 +954,24 @@ class Episode:
         q = quat_multiply(yaw_quat(dyaw), goal.orientation_array)
         return Pose.from_arrays(goal.position_array + np.array([dxy[0], dxy[1], 0.0]), q)
 
+    def _following_supports(self, goal: Pose, supports: tuple[int, ...]) -> Pose:
+        """``goal`` moved with the observed supports (closed loop, see
+        ``ExecutorConfig.follow_supports_max_m``); unchanged in the open loop, which observes
+        nothing, and for an object on the table."""
+        if not self.cfg.closed_loop or not supports:
+            return goal
+        offsets = [
+            self.belief[s].position_array[:2] - self.goal[s].position_array[:2] for s in supports
+        ]
+        shift = np.mean(offsets, axis=0)
+        size = float(np.linalg.norm(shift))
+        if size < self.cfg.follow_supports_min_m:
+            return goal
+        shift *= min(1.0, self.cfg.follow_supports_max_m / size)
+        return Pose.from_arrays(
+            goal.position_array + np.array([shift[0], shift[1], 0.0]), goal.orientation_array
+        )
+
     def _on_table(self, oid: int) -> bool:
         return _lowest_z(self.shapes[oid], self.belief[oid]) < 0.004
 
@@ -1312,7 +1337,9 @@ class Episode:
     def _do_task_inner(self, i: int, task: _Task) -> Generator[None, None, None]:
         arm = self.arms[i]
         oid = task.object_id
-        goal = task.goal if task.kind == "clear" else self._noisy(task.goal)
+        goal = task.goal
+        if task.kind != "clear":
+            goal = self._noisy(self._following_supports(task.goal, task.supports))
         finder = self.finders[i]
 
         def find_route():
