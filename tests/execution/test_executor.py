@@ -265,6 +265,18 @@ def test_a_block_on_a_narrow_top_standing_off_is_placed_on_it() -> None:
     assert not any(a.object_id == 7 and a.kind == "correction" for a in result.actions)
 
 
+def test_without_a_route_to_the_goal_moved_with_its_supports_its_goal_is_used() -> None:
+    """The faults suite's scene 17 (seed 7): moved with its supports, object 5's release came
+    too near object 6 and no route reached it, three times, until the closed loop gave up.
+    Without a route there it is planned to its goal itself."""
+    result = _faults_suite_episode(17)
+    assert any(
+        "object 5: no route moved with its supports" in e and "to its goal" in e
+        for e in result.events
+    ), result.events
+    assert result.success, (result.failure, result.events)
+
+
 def test_closed_loop_looks_once_more_when_all_work_is_done(stack_pair) -> None:
     """A block knocked off after its own verification (here: moved by the test once the
     structure is built) is seen by the last look and put back; without that look the arm

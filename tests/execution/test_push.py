@@ -92,11 +92,20 @@ def test_a_neighbour_on_the_line_turns_the_push(arm_and_scene) -> None:
     assert float(direction @ toward) / np.linalg.norm(direction) < 0.99
 
 
-def test_no_push_for_a_block_near_the_base(arm_and_scene) -> None:
+def test_a_block_in_reach_already_is_pushed_the_free_length(arm_and_scene) -> None:
+    """Nearer the base than ``reach_after_m`` every fraction of the full push is shorter
+    than ``min_push_m``: one push of ``free_push_m`` a direction is tried instead (it frees
+    a block that is blocked where it stands)."""
     arm, scene = arm_and_scene
     near = Pose.from_arrays([-0.05, 0.1, 0.015], NOTCH_UP)
     candidates = _pushes(arm, scene, {0: near}, {0: "ccuboid"})
-    assert candidates and all(isinstance(c, str) for c in candidates)
+    assert len(candidates) == len(PushConfig().turns_rad)
+    plans = [c for c in candidates if isinstance(c, PushPlan)]
+    assert plans, candidates
+    for plan in plans:
+        moved = plan.expected_pose.position_array[:2] - near.position_array[:2]
+        assert float(np.linalg.norm(moved)) == pytest.approx(PushConfig().free_push_m)
+        assert plan.expected_pose.position[2] == pytest.approx(near.position[2])
 
 
 def test_an_object_that_would_roll_is_not_pushed(arm_and_scene) -> None:

@@ -183,7 +183,8 @@ class ExecutorConfig:
     were observed — shifted by their mean horizontal offset from their own goals when that is
     at least ``follow_supports_min_m``, by at most ``follow_supports_max_m`` — so that it rests
     on them as the target has it (a block on a 15 mm wide top that stood 6 mm off fell off
-    its exact goal at every try)."""
+    its exact goal at every try). Where no route reaches the moved goal (its release too near
+    a neighbour) the goal itself is used."""
     correction_fraction: float = 0.8
     """Closed loop: re-place an object when its error exceeds this share of the contract's
     in-place thresholds (so later drift keeps it in place)."""
@@ -956,8 +957,9 @@ class Episode:
 
     def _following_supports(self, goal: Pose, supports: tuple[int, ...]) -> Pose:
         """``goal`` moved with the observed supports (closed loop, see
-        ``ExecutorConfig.follow_supports_max_m``); unchanged in the open loop, which observes
-        nothing, and for an object on the table."""
+        ``ExecutorConfig.follow_supports_max_m``); ``goal`` itself in the open loop, which
+        observes nothing, for an object on the table, and under the minimum offset. (A task
+        with no route to the moved goal is planned to ``goal``.)"""
         if not self.cfg.closed_loop or not supports:
             return goal
         offsets = [
@@ -1337,9 +1339,10 @@ class Episode:
     def _do_task_inner(self, i: int, task: _Task) -> Generator[None, None, None]:
         arm = self.arms[i]
         oid = task.object_id
-        goal = task.goal
+        goal = exact = task.goal
         if task.kind != "clear":
-            goal = self._noisy(self._following_supports(task.goal, task.supports))
+            exact = self._noisy(task.goal)
+            goal = self._following_supports(exact, task.supports)
         finder = self.finders[i]
 
         def find_route():
@@ -1359,6 +1362,14 @@ class Episode:
             )
 
         route = find_route()
+        if isinstance(route, str) and goal is not exact:
+            # Moved with its supports it may come too near a neighbour: the goal itself then.
+            self.events.append(
+                f"t={self._now_s():.2f}s object {oid}: no route moved with its supports "
+                f"({route}); to its goal"
+            )
+            goal = exact
+            route = find_route()
         if isinstance(route, str):
             if task.kind == "clear":
                 self.events.append(f"object {oid}: cannot clear it: {route}")

@@ -55,6 +55,10 @@ class PushConfig:
     """Push directions tried, turned from straight at the base."""
     fractions: tuple[float, ...] = (1.0, 0.7, 0.45)
     """Push lengths tried, as fractions of the one that reaches ``reach_after_m``."""
+    free_push_m: float = 0.05
+    """The one length tried along a direction where every fraction is shorter than
+    ``min_push_m`` (the object is in reach already, but blocked where it stands: a dropped
+    block beside a stack, its lift into the stack's top)."""
 
 
 @dataclass(frozen=True)
@@ -160,8 +164,9 @@ def plan_pushes(
 ) -> Iterator[PushPlan | str]:
     """Pushes of ``object_id`` (believed at ``pose``, on the table) towards the arm's base
     whose every configuration keeps the margins — straight at the base first, then turned by
-    ``config.turns_rad``, each as far as ``reach_after_m`` and then shorter — or why each
-    candidate fails (only objects that stand on a flat face are pushed). The scene must hold
+    ``config.turns_rad``, each as far as ``reach_after_m`` and then shorter (``free_push_m``
+    where it is that near already) — or why each candidate fails (only objects that stand on
+    a flat face are pushed). The scene must hold
     the other objects at their believed poses and ``object_id`` at ``pose``; it is left so."""
     if not rests_on_a_face(shape, pose):
         yield "it does not stand on a flat face (it would roll)"
@@ -181,11 +186,8 @@ def plan_pushes(
         full = _push_length(centre, base_xy, toward, config.reach_after_m)
         far_side = float(np.max((vertices[:, :2] - centre) @ -toward))
         start_xy = centre - toward * (far_side + arm.spec.tool.cup_radius_m + config.gap_m)
-        for fraction in config.fractions:
-            length = full * fraction
-            if length < config.min_push_m:
-                yield f"a push {length:.3f} m long would not bring it nearer"
-                continue
+        lengths = [full * f for f in config.fractions if full * f >= config.min_push_m]
+        for length in lengths or [config.free_push_m]:
             end_xy = start_xy + toward * (length + config.gap_m)
             yield _first_clear_heading(problem, start_xy, end_xy, top, toward, length)
 
