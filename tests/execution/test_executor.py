@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -185,12 +186,14 @@ def test_closed_loop_takes_a_blocking_neighbour_off_and_puts_it_back() -> None:
     assert result.success, (result.failure, result.events[-3:])
 
 
-def _faults_suite_episode(index: int):
-    """The faults benchmark suite's episode ``index`` (seed 7: its scene, faults and seed)."""
+def _faults_suite_episode(index: int, **config):
+    """The faults benchmark suite's episode ``index`` (seed 7: its scene, faults and seed),
+    with ``config`` overriding the executor's defaults."""
     target, initial = _generated_open_scene(index)
     faults = FaultConfig.issue_setting(index)
     plan = ground_truth_plan(target, initial)
-    return execute_plan(plan, initial, target, ExecutorConfig(closed_loop=True), faults=faults)
+    cfg = ExecutorConfig(closed_loop=True, **config)
+    return execute_plan(plan, initial, target, cfg, faults=faults)
 
 
 def test_a_block_taken_off_a_dropped_one_waits_until_that_is_placed() -> None:
@@ -210,10 +213,12 @@ def test_a_block_taken_off_a_dropped_one_waits_until_that_is_placed() -> None:
 
 
 def test_a_retreat_ending_at_a_singularity_is_shortened() -> None:
-    """The faults suite's scene 61 (seed 7): the straight retreat after placing object 1 ends
-    at a singularity; the arm stayed with its cup touching the block, and no later route could
-    start. A shorter straight retreat gets it clear, and the structure is built."""
-    result = _faults_suite_episode(61)
+    """The faults suite's scene 61 (seed 7), placed at the exact goals (as before objects
+    followed their supports, which takes the episode another way): the straight retreat after
+    placing object 1 ends at a singularity; the arm stayed with its cup touching the block,
+    and no later route could start. A shorter straight retreat gets it clear, and the
+    structure is built."""
+    result = _faults_suite_episode(61, follow_supports_min_m=math.inf)
     assert any("retreat after placing object 1" in e and "trying 50%" in e for e in result.events)
     assert result.success, (result.failure, result.events)
 
