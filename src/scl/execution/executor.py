@@ -970,9 +970,7 @@ class Episode:
         if size < self.cfg.follow_supports_min_m:
             return goal
         shift *= min(1.0, self.cfg.follow_supports_max_m / size)
-        return Pose.from_arrays(
-            goal.position_array + np.array([shift[0], shift[1], 0.0]), goal.orientation_array
-        )
+        return _translated(goal, [shift[0], shift[1], 0.0])
 
     def _on_table(self, oid: int) -> bool:
         return _lowest_z(self.shapes[oid], self.belief[oid]) < 0.004

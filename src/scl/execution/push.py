@@ -166,8 +166,8 @@ def plan_pushes(
     whose every configuration keeps the margins — straight at the base first, then turned by
     ``config.turns_rad``, each as far as ``reach_after_m`` and then shorter (``free_push_m``
     where it is that near already) — or why each candidate fails (only objects that stand on
-    a flat face are pushed). The scene must hold
-    the other objects at their believed poses and ``object_id`` at ``pose``; it is left so."""
+    a flat face are pushed). The scene must hold the other objects at their believed poses
+    and ``object_id`` at ``pose``; it is left so."""
     if not rests_on_a_face(shape, pose):
         yield "it does not stand on a flat face (it would roll)"
         return
