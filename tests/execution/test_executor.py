@@ -282,6 +282,17 @@ def test_without_a_route_to_the_goal_moved_with_its_supports_its_goal_is_used() 
     assert result.success, (result.failure, result.events)
 
 
+def test_a_block_wedged_where_it_lies_is_pushed_out_to_clear_it() -> None:
+    """The faults suite's scene 96 (seed 7): the nudge knocked pyramid 6 off onto the table,
+    against lying ccuboid 1; it holds up what it is to stand on, but every lift of it hits 1.
+    It could not be cleared and the closed loop gave up; now the clear task pushes it out
+    and the structure is built."""
+    result = _faults_suite_episode(96)
+    assert any("object 6: cannot clear it" in e for e in result.events), result.events
+    assert any(a.object_id == 6 and a.kind == "push" and a.success for a in result.actions)
+    assert result.success, (result.failure, result.events)
+
+
 def test_closed_loop_looks_once_more_when_all_work_is_done(stack_pair) -> None:
     """A block knocked off after its own verification (here: moved by the test once the
     structure is built) is seen by the last look and put back; without that look the arm

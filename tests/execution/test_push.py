@@ -99,13 +99,39 @@ def test_a_block_in_reach_already_is_pushed_the_free_length(arm_and_scene) -> No
     arm, scene = arm_and_scene
     near = Pose.from_arrays([-0.05, 0.1, 0.015], NOTCH_UP)
     candidates = _pushes(arm, scene, {0: near}, {0: "ccuboid"})
-    assert len(candidates) == len(PushConfig().turns_rad)
+    config = PushConfig()
+    assert len(candidates) == len(config.turns_rad) + len(config.away_turns_rad)
     plans = [c for c in candidates if isinstance(c, PushPlan)]
     assert plans, candidates
     for plan in plans:
         moved = plan.expected_pose.position_array[:2] - near.position_array[:2]
         assert float(np.linalg.norm(moved)) == pytest.approx(PushConfig().free_push_m)
         assert plan.expected_pose.position[2] == pytest.approx(near.position[2])
+
+
+def test_a_block_walled_in_on_its_base_side_is_pushed_sideways_or_away(arm_and_scene) -> None:
+    """Cubes across every push towards the base (straight and turned): the block is pushed
+    ``free_push_m`` sideways or away from the base instead."""
+    arm, scene = arm_and_scene
+    block = Pose.from_arrays([-0.05, 0.1, 0.015], (0.0, 0.0, 0.0, 1.0))
+    base_xy = BASE.position_array[:2]
+    toward = base_xy - block.position_array[:2]
+    toward /= np.linalg.norm(toward)
+    poses, shapes = {0: block}, {0: "cube"}
+    for k, turn in enumerate(PushConfig().turns_rad):
+        c, s = math.cos(turn), math.sin(turn)
+        u = np.array([c * toward[0] - s * toward[1], s * toward[0] + c * toward[1]])
+        xy = block.position_array[:2] + u * 0.075
+        poses[k + 1] = Pose.from_arrays([xy[0], xy[1], 0.015], (0.0, 0.0, 0.0, 1.0))
+        shapes[k + 1] = "cube"
+    candidates = _pushes(arm, scene, poses, shapes)
+    towards_base = len(PushConfig().turns_rad)
+    assert not any(isinstance(c, PushPlan) for c in candidates[:towards_base]), candidates
+    plans = [c for c in candidates[towards_base:] if isinstance(c, PushPlan)]
+    assert plans, candidates[towards_base:]
+    moved = plans[0].expected_pose.position_array[:2] - block.position_array[:2]
+    assert float(np.linalg.norm(moved)) == pytest.approx(PushConfig().free_push_m)
+    assert float(moved @ toward) / np.linalg.norm(moved) < math.cos(1.0)
 
 
 def test_an_object_that_would_roll_is_not_pushed(arm_and_scene) -> None:

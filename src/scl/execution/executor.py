@@ -1170,8 +1170,9 @@ class Episode:
     def _push(
         self, i: int, oid: int, goal: Pose, supports: tuple[int, ...]
     ) -> Generator[None, None, bool]:
-        """Closed loop, no route for ``oid`` where it lies on the table: push it towards arm
-        ``i``'s base along :meth:`_choose_push`'s line, then look. Whether it was pushed."""
+        """Closed loop, no route for ``oid`` where it lies on the table: push it along
+        :meth:`_choose_push`'s line (towards arm ``i``'s base where one is clear), then look.
+        Whether it was pushed."""
         chosen = self._choose_push(i, oid, goal, supports)
         if isinstance(chosen, str):
             self.events.append(f"t={self._now_s():.2f}s object {oid}: not pushed: {chosen[:200]}")
@@ -1206,7 +1207,7 @@ class Episode:
         base_xy = arm.base_pose.position_array[:2]
         now_m = float(np.linalg.norm(self.belief[oid].position_array[:2] - base_xy))
         self.events.append(
-            f"t={self._now_s():.2f}s object {oid}: {reason} towards arm {i} "
+            f"t={self._now_s():.2f}s object {oid}: {reason} by arm {i} "
             f"(now {now_m:.3f} m from its base)"
         )
         return True
@@ -1371,6 +1372,12 @@ class Episode:
         if isinstance(route, str):
             if task.kind == "clear":
                 self.events.append(f"object {oid}: cannot clear it: {route}")
+                # Lying on the table it may be wedged where it lies (under a lying ccuboid's
+                # arch): slid out, it is looked at again.
+                if self._may_push(oid):
+                    pushed = yield from self._push(i, oid, goal, task.supports)
+                    if pushed:
+                        return
                 if oid in self.unbuild_kind:  # taken off for another object: it stays put
                     self.status[oid], self.kind[oid] = "placed", self.unbuild_kind.pop(oid)
                     for other, taken in self.unbuilt_for.items():

@@ -59,6 +59,10 @@ class PushConfig:
     """The one length tried along a direction where every fraction is shorter than
     ``min_push_m`` (the object is in reach already, but blocked where it stands: a dropped
     block beside a stack, its lift into the stack's top)."""
+    away_turns_rad: tuple[float, ...] = (1.3, -1.3, 1.9, -1.9, 2.5, -2.5, math.pi)
+    """Directions tried after all of ``turns_rad``, ``free_push_m`` each: sideways and away
+    from the base, for a block wedged on its base side (knocked under a lying ccuboid's
+    arch, or against a neighbour that every push towards the base runs into)."""
 
 
 @dataclass(frozen=True)
@@ -165,7 +169,8 @@ def plan_pushes(
     """Pushes of ``object_id`` (believed at ``pose``, on the table) towards the arm's base
     whose every configuration keeps the margins — straight at the base first, then turned by
     ``config.turns_rad``, each as far as ``reach_after_m`` and then shorter (``free_push_m``
-    where it is that near already) — or why each candidate fails (only objects that stand on
+    where it is that near already), then ``free_push_m`` along each of
+    ``config.away_turns_rad`` — or why each candidate fails (only objects that stand on
     a flat face are pushed). The scene must hold the other objects at their believed poses
     and ``object_id`` at ``pose``; it is left so."""
     if not rests_on_a_face(shape, pose):
@@ -180,13 +185,17 @@ def plan_pushes(
     radial /= max(float(np.linalg.norm(radial)), 1e-9)
     vertices = pose.transform_points(get_class(shape).mesh.vertices)
     top = object_top_z(shape, pose)
-    for turn in config.turns_rad:
+    directions = [(turn, True) for turn in config.turns_rad]
+    directions += [(turn, False) for turn in config.away_turns_rad]
+    for turn, towards_base in directions:
         c, s = math.cos(turn), math.sin(turn)
         toward = np.array([c * radial[0] - s * radial[1], s * radial[0] + c * radial[1]])
-        full = _push_length(centre, base_xy, toward, config.reach_after_m)
         far_side = float(np.max((vertices[:, :2] - centre) @ -toward))
         start_xy = centre - toward * (far_side + arm.spec.tool.cup_radius_m + config.gap_m)
-        lengths = [full * f for f in config.fractions if full * f >= config.min_push_m]
+        lengths = []
+        if towards_base:
+            full = _push_length(centre, base_xy, toward, config.reach_after_m)
+            lengths = [full * f for f in config.fractions if full * f >= config.min_push_m]
         for length in lengths or [config.free_push_m]:
             end_xy = start_xy + toward * (length + config.gap_m)
             yield _first_clear_heading(problem, start_xy, end_xy, top, toward, length)
