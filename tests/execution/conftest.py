@@ -52,15 +52,6 @@ def flip_pair():
 
 
 @pytest.fixture
-def cylinder_pair():
-    """A cylinder standing in the staging area that must stand at the origin."""
-    return pair(
-        [obj(0, "cylinder", (0.0, 0.0, 0.03))],
-        [obj(0, "cylinder", (0.02, 0.33, 0.03))],
-    )
-
-
-@pytest.fixture
 def two_towers_pair():
     """Two independent cubes, one on each side of the build area."""
     return pair(

@@ -20,7 +20,6 @@ from scl.execution.executor import (
 )
 from scl.execution.gt_plan import ground_truth_plan
 from scl.execution.result import write_result
-from scl.objects.catalog import get_class
 
 
 def test_open_loop_builds_a_two_level_stack(stack_pair, tmp_path) -> None:
@@ -63,43 +62,6 @@ def test_quarter_turn_flip_is_executed(flip_pair) -> None:
     result = execute_plan(ground_truth_plan(target, initial), initial, target)
     assert result.success, (result.events, result.actions)
     assert result.objects[0].orientation_error_sym < 0.01
-
-
-def _carried_heights(monkeypatch, target, initial, config: ExecutorConfig):
-    """Result, and (horizontal distance from its goal, height of its lowest point) of object 0
-    at every step of its episode."""
-    from scl.sim.world import World
-
-    samples = []
-    step = World.step
-    goal_xy = target.objects[0].pose.position_array[:2]
-
-    def recording(world, count=1):
-        step(world, count)
-        pose = world.pose(0)
-        bottom = float(np.min(pose.transform_points(get_class("cylinder").mesh.vertices)[:, 2]))
-        samples.append((float(np.linalg.norm(pose.position_array[:2] - goal_xy)), bottom))
-
-    monkeypatch.setattr(World, "step", recording)
-    result = execute_plan(ground_truth_plan(target, initial), initial, target, config)
-    return result, samples
-
-
-def test_a_cylinder_is_carried_low_over_the_table(cylinder_pair, monkeypatch) -> None:
-    """A cylinder that topples rolls away: off the table it is carried with its bottom
-    the first of ``low_carry_bottoms_m`` above the table until it nears its goal (the nearest
-    of ``low_carry_via_m``: here the way is clear), not at the hover height."""
-    target, initial = cylinder_pair
-    cfg = ExecutorConfig()
-    result, samples = _carried_heights(monkeypatch, target, initial, cfg)
-    assert result.success, result.events
-    far = cfg.leg.low_carry_via_m[0] + 0.01
-    lifted = [z for d, z in samples if d > far and z > 0.005]
-    assert lifted and max(lifted) < cfg.leg.low_carry_bottoms_m[0] + 0.005
-    high = replace(cfg, leg=replace(cfg.leg, low_carry_shapes=()))
-    result, samples = _carried_heights(monkeypatch, target, initial, high)
-    assert result.success, result.events
-    assert max(z for d, z in samples if d > far) > 0.06
 
 
 def _generated_open_scene(index: int, objects: tuple[int, int] = (8, 10)):

@@ -47,7 +47,6 @@ from scl.execution.legs import (
     Heights,
     LegConfig,
     LegPlan,
-    LowCarry,
     check_leg_paths,
     check_trajectory,
     object_top_z,
@@ -345,9 +344,6 @@ class Episode:
         self.initial = initial
         self.target = target
         self.cfg = config if config is not None else ExecutorConfig()
-        if self.cfg.arms > 1:
-            # Shared-workspace claims reserve one joint move per transport: no low ways.
-            self.cfg = replace(self.cfg, leg=replace(self.cfg.leg, low_carry_shapes=()))
         self.faults = faults if faults is not None else FaultConfig()
         self.observer = observer if observer is not None else OracleObserver()
         self.rng = np.random.default_rng(self.faults.seed)
@@ -1650,39 +1646,6 @@ class Episode:
         self._hold_commit(i)
         return out
 
-    def _carry_low(
-        self, i: int, low: LowCarry, q_above: np.ndarray, lost: Callable[[], bool]
-    ) -> Generator[None, None, MotionOutcome]:
-        """Arm ``i``, holding an object at the low way's height, carries it along the low way
-        and raises it there (:class:`~scl.execution.legs.LowCarry`). An injected grip loss is
-        drawn for the whole transport, the joint move to ``q_above`` after this included; a
-        line the IK cannot draw from here is replaced by a straight rise to the low way's
-        top."""
-        arm, cfg = self.arms[i], self.cfg.leg
-        lines: list[Trajectory | str] = []
-        q = arm.joint_positions()
-        for tool in (low.tool_via_low, low.tool_via_high):
-            line = linear_trajectory(arm, q, tool, cfg.low_carry_speed_m_s)
-            if isinstance(line, str):  # the grasp came out a little off: straight up instead
-                top = _at_height(arm.tool_pose(), low.tool_via_high.position[2])
-                lines = [linear_trajectory(arm, arm.joint_positions(), top, cfg.lift_speed_m_s)]
-                break
-            lines.append(line)
-            q = line.final_q_rad
-        drawn = [t for t in lines if not isinstance(t, str)]
-        p_loss = self.faults.grip_loss_probability
-        if p_loss > 0 and self.rng.random() < p_loss:
-            end_q = drawn[-1].final_q_rad if drawn else arm.joint_positions()
-            after = joint_trajectory(arm, end_q, q_above, cfg.joint_speed_rad_s)
-            span = sum(len(t.q_rad) for t in drawn) + len(after.q_rad)
-            self._drop_at[i] = self.tick + int(self.rng.integers(1, max(2, span)))
-        out = MotionOutcome(True, "carried low", 0)
-        for line in lines:
-            out = yield from self._move(i, line, lost)
-            if not out.success:
-                return out
-        return out
-
     def _execute_leg(self, i: int, plan: LegPlan) -> Generator[None, None, _LegOutcome]:
         arm, grip, cfg = self.arms[i], self.grippers[i], self.cfg.leg
         leg = plan.leg
@@ -1762,12 +1725,10 @@ class Episode:
 
         try:
             tool = arm.tool_pose()
-            low = plan.low
-            lift_z = hover if low is None else low.tool_low_pick.position[2]
             out = yield from self._move(
                 i,
                 linear_trajectory(
-                    arm, arm.joint_positions(), _at_height(tool, lift_z), cfg.lift_speed_m_s
+                    arm, arm.joint_positions(), _at_height(tool, hover), cfg.lift_speed_m_s
                 ),
                 lost,
             )
@@ -1787,17 +1748,6 @@ class Episode:
             self.carrying[i] = True
             claims = len(self.arms) > 1 and self.cfg.place_claims
             place_xy = leg.place_pose.position_array[:2]
-            drawn = False
-            if low is not None:
-                out = yield from self._carry_low(i, low, q_above, lost)
-                if not out.success or not grip.holding():
-                    grip.release()
-                    return fail(
-                        "transport: " + ("grip lost" if out.success else out.reason),
-                        picked=True,
-                        lost=True,
-                    )
-                drawn = True
             for attempt in range(self.cfg.max_hand_overs + 1):
                 if claims:
                     yield from self._claim_place(i, place_xy, lost)
@@ -1811,7 +1761,7 @@ class Episode:
                     way = [(q, held) for q in transport.q_rad[::TRANSPORT_FUTURE_EVERY_STEPS]]
                     future = self._place_future(i, q_above, tool_release, hover_place)
                     self.place_future[i] = way + future
-                if attempt == 0 and not drawn:
+                if attempt == 0:
                     p_loss = self.faults.grip_loss_probability
                     drop = p_loss > 0 and self.rng.random() < p_loss
                 else:  # a grip loss still to come moves with the new transport

@@ -11,8 +11,7 @@ the pre-grasp, straight down to the pre-grasp (``pre_grasp_m`` out along the fac
 straight approach along the normal until the cup touches, suction, a vertical lift to the
 transport height, a joint move to above the release, a vertical descent until the held object is
 ``release_height_m`` above its goal (stopping early when it touches something), release, a
-straight retreat back along the cup axis, and a vertical rise. A shape that rolls away when it
-topples (a cylinder) is carried low instead where the way allows (:class:`LowCarry`).
+straight retreat back along the cup axis, and a vertical rise.
 """
 
 from __future__ import annotations
@@ -58,21 +57,6 @@ class LegConfig:
     """Collision-check every this many trajectory samples (8 steps ≈ 1/30 s)."""
     max_face_down_z: float = -0.05
     """A cup site whose outward normal points further down than this (z) cannot be reached."""
-    low_carry_shapes: tuple[str, ...] = ("cylinder",)
-    """Shapes carried low over the table where the way allows (:class:`LowCarry`): a cylinder
-    dropped flat from 10 cm topples in PyBullet (``benchmarks/drop_topple.py``) and, on its
-    side, rolls off beyond the arm's reach."""
-    low_carry_bottoms_m: tuple[float, ...] = (0.025, 0.055)
-    """Heights of the held object's lowest point above the table while carried low, tried in
-    turn (the second clears a 3 cm block on the way)."""
-    low_carry_via_m: tuple[float, ...] = (0.07, 0.1, 0.13, 0.17, 0.21)
-    """Horizontal distances from the release where the low way may end and rise, nearest
-    first (beyond the structure's first level around the place)."""
-    low_carry_min_m: float = 0.05
-    """A low way shorter than this is not taken."""
-    low_carry_speed_m_s: float = 0.25
-    low_carry_clearance_m: float = 0.015
-    """The held object's clearance from other objects on the low way and its rise."""
 
 
 @dataclass(frozen=True)
@@ -144,19 +128,6 @@ class LegPlan:
     q_release: FloatArray
     cost: float
     fully_checked: bool = False
-    low: LowCarry | None = None
-    """Set by :func:`check_leg_paths` when the low way is clear and taken."""
-
-
-@dataclass(frozen=True)
-class LowCarry:
-    """The low way of a leg for an object picked off the table: lifted only until its lowest
-    point is one of ``low_carry_bottoms_m`` above the table, carried straight at that height
-    towards the place, raised there to the place's hover height, and moved above the place."""
-
-    tool_low_pick: Pose
-    tool_via_low: Pose
-    tool_via_high: Pose
 
 
 def _translated(pose: Pose, offset: FloatArray) -> Pose:
@@ -456,97 +427,6 @@ def check_trajectory(
     return _check_samples(scene, arm_index, trajectory, every, margins=margins, held=held)
 
 
-def low_carry_ways(plan: LegPlan, cfg: LegConfig) -> list[LowCarry]:
-    """The low ways :func:`check_leg_paths` tries for ``plan``, rising nearest the place
-    first and lowest first at each rise: none unless its shape is one of
-    ``low_carry_shapes`` and it is picked off the table, and only those lower than the hover
-    above the pick and long enough."""
-    leg = plan.leg
-    if leg.shape not in cfg.low_carry_shapes:
-        return []
-    vertices = leg.pick_pose.transform_points(get_class(leg.shape).mesh.vertices)
-    pick_bottom = float(vertices[:, 2].min())
-    if pick_bottom > 0.005:
-        return []
-    start_xy = plan.tool_grasp.position_array[:2]
-    release_xy = plan.tool_release.position_array[:2]
-    way = start_xy - release_xy
-    length = float(np.linalg.norm(way))
-    out = []
-    for via_m in cfg.low_carry_via_m:
-        if length - via_m < cfg.low_carry_min_m:
-            continue
-        via_xy = release_xy + way / length * via_m
-        for bottom_m in cfg.low_carry_bottoms_m:
-            low_z = plan.tool_grasp.position[2] + bottom_m - pick_bottom
-            if low_z > plan.hover_pick_z_m - 0.01:
-                continue
-            via_low = Pose.from_arrays(
-                np.array([via_xy[0], via_xy[1], low_z]), plan.tool_grasp.orientation_array
-            )
-            out.append(
-                LowCarry(
-                    _at_height(plan.tool_grasp, low_z),
-                    via_low,
-                    _at_height(via_low, plan.hover_place_z_m),
-                )
-            )
-    return out
-
-
-def _check_carry(
-    arm: UR5eArm,
-    arm_index: int,
-    scene: PlanningScene,
-    plan: LegPlan,
-    cfg: LegConfig,
-    held: Held,
-    margins: Margins,
-    neighbours: tuple[int, ...],
-    low: LowCarry | None,
-) -> str | None:
-    """Check the motions holding the object from the grasp to above the place: the vertical
-    lift (to the hover height, or to the low way's height), the low way's straight lines (kept
-    ``low_carry_clearance_m`` from other objects) and the joint move to above the place."""
-    every = cfg.check_every_steps
-    lift_z = plan.hover_pick_z_m if low is None else low.tool_low_pick.position[2]
-    lift = linear_trajectory(
-        arm, plan.q_grasp, _at_height(plan.tool_grasp, lift_z), cfg.lift_speed_m_s
-    )
-    if isinstance(lift, str):
-        return f"lift: {lift}"
-    reason = _check_samples(
-        scene,
-        arm_index,
-        lift,
-        every,
-        skip_below_z_m=plan.tool_grasp.position[2] + 0.012,
-        held=held,
-        margins=margins,
-        held_ignore_objects=neighbours,
-    )
-    if reason is not None:
-        return f"lift: {reason}"
-    q = lift.final_q_rad
-    if low is not None:
-        low_margins = replace(
-            margins, held_object=max(margins.held_object, cfg.low_carry_clearance_m)
-        )
-        for tool in (low.tool_via_low, low.tool_via_high):
-            line = linear_trajectory(arm, q, tool, cfg.low_carry_speed_m_s)
-            if isinstance(line, str):
-                return f"low carry: {line}"
-            reason = _check_samples(scene, arm_index, line, every, held=held, margins=low_margins)
-            if reason is not None:
-                return f"low carry: {reason}"
-            q = line.final_q_rad
-    transport = joint_trajectory(arm, q, plan.q_above_place, cfg.joint_speed_rad_s)
-    reason = _check_samples(scene, arm_index, transport, every, held=held, margins=margins)
-    if reason is not None:
-        return f"transport: {reason}"
-    return None
-
-
 def check_leg_paths(
     arm: UR5eArm,
     arm_index: int,
@@ -559,8 +439,7 @@ def check_leg_paths(
     """Check the motions between the key configurations of ``plan`` (``None``: all clear).
 
     Also verifies that every straight line is feasible (IK along the whole line, no branch
-    switch). The first clear way of :func:`low_carry_ways` is taken (``plan.low``), else the
-    lift to the hover height and the joint move from there."""
+    switch)."""
     m = margins if margins is not None else Margins()
     leg = plan.leg
     oid = leg.object_id
@@ -591,15 +470,29 @@ def check_leg_paths(
         if reason is not None:
             return f"approach: {reason}"
         scene.move_object(oid, None)
-        plan.low = None
-        for low in low_carry_ways(plan, cfg):
-            if _check_carry(arm, arm_index, scene, plan, cfg, held, m, neighbours, low) is None:
-                plan.low = low
-                break
-        else:
-            reason = _check_carry(arm, arm_index, scene, plan, cfg, held, m, neighbours, None)
-            if reason is not None:
-                return reason
+        lift = linear_trajectory(
+            arm, plan.q_grasp, _at_height(plan.tool_grasp, plan.hover_pick_z_m), cfg.lift_speed_m_s
+        )
+        if isinstance(lift, str):
+            return f"lift: {lift}"
+        reason = _check_samples(
+            scene,
+            arm_index,
+            lift,
+            every,
+            skip_below_z_m=plan.tool_grasp.position[2] + 0.012,
+            held=held,
+            margins=m,
+            held_ignore_objects=neighbours,
+        )
+        if reason is not None:
+            return f"lift: {reason}"
+        transport = joint_trajectory(
+            arm, lift.final_q_rad, plan.q_above_place, cfg.joint_speed_rad_s
+        )
+        reason = _check_samples(scene, arm_index, transport, every, held=held, margins=m)
+        if reason is not None:
+            return f"transport: {reason}"
         lower = linear_trajectory(arm, plan.q_above_place, plan.tool_release, cfg.descend_speed_m_s)
         if isinstance(lower, str):
             return f"lower: {lower}"
