@@ -1372,9 +1372,10 @@ class Episode:
         if isinstance(route, str):
             if task.kind == "clear":
                 self.events.append(f"object {oid}: cannot clear it: {route}")
-                # Lying on the table it may be wedged where it lies (under a lying ccuboid's
-                # arch): slid out, it is looked at again.
-                if self._may_push(oid):
+                # Lying on the table it may be wedged where it lies (against a lying ccuboid):
+                # slid out, it is looked at again. A neighbour to be taken off for another
+                # object stays put instead (below).
+                if oid not in self.unbuild_kind and self._may_push(oid):
                     pushed = yield from self._push(i, oid, goal, task.supports)
                     if pushed:
                         return
