@@ -75,6 +75,21 @@ def test_a_lone_block_is_pushed_straight_at_the_base(arm_and_scene) -> None:
     assert float(direction @ toward) == pytest.approx(1.0, abs=1e-9)
 
 
+def test_a_block_out_of_reach_is_pushed_only_towards_the_base(arm_and_scene) -> None:
+    """Further than ``reach_after_m`` from the base, the candidates are the turned pushes
+    towards it only (sideways or away would take it further out)."""
+    arm, scene = arm_and_scene
+    block = Pose.from_arrays([0.15, 0.35, 0.015], NOTCH_UP)
+    candidates = _pushes(arm, scene, {0: block}, {0: "ccuboid"})
+    config = PushConfig()
+    assert len(candidates) == len(config.turns_rad) * len(config.fractions)
+    base_xy = BASE.position_array[:2]
+    before = float(np.linalg.norm(block.position_array[:2] - base_xy))
+    for plan in (c for c in candidates if isinstance(c, PushPlan)):
+        after = float(np.linalg.norm(plan.expected_pose.position_array[:2] - base_xy))
+        assert after < before
+
+
 def test_a_neighbour_on_the_line_turns_the_push(arm_and_scene) -> None:
     arm, scene = arm_and_scene
     block = Pose.from_arrays([0.15, 0.35, 0.015], NOTCH_UP)

@@ -60,9 +60,10 @@ class PushConfig:
     ``min_push_m`` (the object is in reach already, but blocked where it stands: a dropped
     block beside a stack, its lift into the stack's top)."""
     away_turns_rad: tuple[float, ...] = (1.3, -1.3, 1.9, -1.9, 2.5, -2.5, math.pi)
-    """Directions tried after all of ``turns_rad``, ``free_push_m`` each: sideways and away
-    from the base, for a block wedged on its base side (knocked under a lying ccuboid's
-    arch, or against a neighbour that every push towards the base runs into)."""
+    """Directions tried after all of ``turns_rad``, ``free_push_m`` each, for an object
+    within ``reach_after_m`` of the base: sideways and away from it, for a block wedged on its
+    base side (against a neighbour that every push towards the base runs into). One further
+    out would only go further out of reach."""
 
 
 @dataclass(frozen=True)
@@ -169,9 +170,9 @@ def plan_pushes(
     """Pushes of ``object_id`` (believed at ``pose``, on the table) towards the arm's base
     whose every configuration keeps the margins — straight at the base first, then turned by
     ``config.turns_rad``, each as far as ``reach_after_m`` and then shorter (``free_push_m``
-    where it is that near already), then ``free_push_m`` along each of
-    ``config.away_turns_rad`` — or why each candidate fails (only objects that stand on
-    a flat face are pushed). The scene must hold the other objects at their believed poses
+    where it is that near already), then, for an object that near already, ``free_push_m``
+    along each of ``config.away_turns_rad`` — or why each candidate fails (only objects that
+    stand on a flat face are pushed). The scene must hold the other objects at their believed poses
     and ``object_id`` at ``pose``; it is left so."""
     if not rests_on_a_face(shape, pose):
         yield "it does not stand on a flat face (it would roll)"
@@ -186,7 +187,9 @@ def plan_pushes(
     vertices = pose.transform_points(get_class(shape).mesh.vertices)
     top = object_top_z(shape, pose)
     directions = [(turn, True) for turn in config.turns_rad]
-    directions += [(turn, False) for turn in config.away_turns_rad]
+    if float(np.linalg.norm(centre - base_xy)) <= config.reach_after_m:
+        # In reach already, yet blocked where it stands: sideways or away may free it.
+        directions += [(turn, False) for turn in config.away_turns_rad]
     for turn, towards_base in directions:
         c, s = math.cos(turn), math.sin(turn)
         toward = np.array([c * radial[0] - s * radial[1], s * radial[0] + c * radial[1]])
