@@ -1372,18 +1372,15 @@ class Episode:
         if isinstance(route, str):
             if task.kind == "clear":
                 self.events.append(f"object {oid}: cannot clear it: {route}")
-                # Lying on the table it may be wedged where it lies (against a lying ccuboid):
-                # slid out, it is looked at again. A neighbour to be taken off for another
-                # object stays put instead (below).
-                if oid not in self.unbuild_kind and self._may_push(oid):
-                    pushed = yield from self._push(i, oid, goal, task.supports)
-                    if pushed:
-                        return
                 if oid in self.unbuild_kind:  # taken off for another object: it stays put
                     self.status[oid], self.kind[oid] = "placed", self.unbuild_kind.pop(oid)
                     for other, taken in self.unbuilt_for.items():
                         if oid in taken:
                             self._stop_waiting_for(other, [oid])
+                elif self._may_push(oid):
+                    # Lying on the table it may be wedged where it lies (against a lying
+                    # ccuboid): slid out, it is looked at again.
+                    yield from self._push(i, oid, goal, task.supports)
                 return
             if self._may_push(oid):
                 pushed = yield from self._push(i, oid, goal, task.supports)

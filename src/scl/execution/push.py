@@ -172,8 +172,8 @@ def plan_pushes(
     ``config.turns_rad``, each as far as ``reach_after_m`` and then shorter (``free_push_m``
     where it is that near already), then, for an object that near already, ``free_push_m``
     along each of ``config.away_turns_rad`` — or why each candidate fails (only objects that
-    stand on a flat face are pushed). The scene must hold the other objects at their believed poses
-    and ``object_id`` at ``pose``; it is left so."""
+    stand on a flat face are pushed). The scene must hold the other objects at their believed
+    poses and ``object_id`` at ``pose``; it is left so."""
     if not rests_on_a_face(shape, pose):
         yield "it does not stand on a flat face (it would roll)"
         return
@@ -186,19 +186,18 @@ def plan_pushes(
     radial /= max(float(np.linalg.norm(radial)), 1e-9)
     vertices = pose.transform_points(get_class(shape).mesh.vertices)
     top = object_top_z(shape, pose)
-    directions = [(turn, True) for turn in config.turns_rad]
+    turns = config.turns_rad
     if float(np.linalg.norm(centre - base_xy)) <= config.reach_after_m:
-        # In reach already, yet blocked where it stands: sideways or away may free it.
-        directions += [(turn, False) for turn in config.away_turns_rad]
-    for turn, towards_base in directions:
+        # In reach already, yet blocked where it stands: sideways or away may free it (every
+        # push of an object this near is of the free length).
+        turns += config.away_turns_rad
+    for turn in turns:
         c, s = math.cos(turn), math.sin(turn)
         toward = np.array([c * radial[0] - s * radial[1], s * radial[0] + c * radial[1]])
+        full = _push_length(centre, base_xy, toward, config.reach_after_m)
         far_side = float(np.max((vertices[:, :2] - centre) @ -toward))
         start_xy = centre - toward * (far_side + arm.spec.tool.cup_radius_m + config.gap_m)
-        lengths = []
-        if towards_base:
-            full = _push_length(centre, base_xy, toward, config.reach_after_m)
-            lengths = [full * f for f in config.fractions if full * f >= config.min_push_m]
+        lengths = [full * f for f in config.fractions if full * f >= config.min_push_m]
         for length in lengths or [config.free_push_m]:
             end_xy = start_xy + toward * (length + config.gap_m)
             yield _first_clear_heading(problem, start_xy, end_xy, top, toward, length)
