@@ -200,8 +200,10 @@ def test_a_block_taken_off_a_dropped_one_waits_until_that_is_placed() -> None:
     """The faults suite's scene 47 (seed 7): pyramid 0, dropped by an injected grip loss, lies
     among the first level under the placed tcuboid 3 (not one of its supports). The closed
     loop cleared 3 off it, but 3 came first in the plan's order and went back onto the
-    pyramid, four times, until the closed loop gave up. Now 3 waits until 0 has been placed."""
-    result = _faults_suite_episode(47)
+    pyramid, four times, until the closed loop gave up. Now 3 waits until 0 has been placed.
+    In the world without rolling resistance, where it happened (with it the dropped pyramid
+    lands elsewhere)."""
+    result = _faults_suite_episode(47, rolling_resistance_m=0.0)
     assert result.faults["grip_losses"] >= 1
     done = [(a.object_id, a.kind) for a in result.actions if a.success]
     cleared = done.index((3, "clear"))

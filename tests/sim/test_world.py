@@ -107,3 +107,37 @@ def test_a_contact_wakes_a_sleeping_object():
         p.resetBaseVelocity(hit.body_id, [1.0, 0, 0], [0, 0, 0], physicsClientId=world.client_id)
         world.step(240)
         assert world.pose(0).position[0] > 0.01
+
+
+def _lying_cylinder_travel_m(world: World, speed_m_s: float, seconds: float) -> float:
+    """Horizontal distance a cylinder lying on its side (axis along y) travels in ``seconds``
+    when set rolling along x at ``speed_m_s``."""
+    import pybullet as p
+
+    lying = quat_from_axis_angle([1, 0, 0], np.pi / 2)
+    body = world.spawn_object(obj(0, "cylinder", [0, 0, 0.015], lying)).body_id
+    p.resetBaseVelocity(
+        body, [speed_m_s, 0, 0], [0, speed_m_s / 0.015, 0], physicsClientId=world.client_id
+    )
+    world.step(round(seconds * 240))
+    return float(np.linalg.norm(world.pose(0).position_array[:2]))
+
+
+def test_without_rolling_resistance_a_lying_cylinder_rolls_off_by_itself():
+    # The engine defect the executor's rolling resistance is for: at rest on its side, a
+    # cylinder starts rolling and speeds up (0.2 m/s after 10 s).
+    with World(friction_anchors=True) as world:
+        assert _lying_cylinder_travel_m(world, 0.0, 10.0) > 0.3
+
+
+@pytest.mark.parametrize("speed_m_s, most_m", [(0.0, 0.001), (0.05, 0.03), (0.3, 0.35)])
+def test_rolling_resistance_stops_a_lying_cylinder(speed_m_s, most_m):
+    # b = 0.5 mm (wood on wood): still at rest; set rolling at 0.3 m/s it stops within about
+    # 0.25 m (an ideal cylinder: v² / (2 g b / (1.5 r)) = 0.21 m).
+    with World(friction_anchors=True, rolling_resistance_m=0.0005) as world:
+        assert _lying_cylinder_travel_m(world, speed_m_s, 10.0) < most_m
+
+
+def test_a_negative_rolling_resistance_is_refused():
+    with pytest.raises(ValueError, match="rolling resistance"):
+        World(rolling_resistance_m=-0.001)

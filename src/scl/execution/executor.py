@@ -258,13 +258,19 @@ class ExecutorConfig:
     (:func:`~scl.execution.order.release_blockers`)."""
     friction_anchors: bool = True
     sleeping: bool = True
+    rolling_resistance_m: float = 0.0005
     """The world's contact options (:class:`~scl.sim.world.World`): friction anchors stop
     PyBullet's solver from creeping the built structure past the in-place thresholds while the
-    robot works on; sleeping freezes what nothing touches."""
+    robot works on; sleeping freezes what nothing touches; rolling resistance (wood on wood)
+    stops a cylinder on its side from rolling away by itself or for metres once it toppled."""
 
     def world(self) -> World:
         """A world with this configuration's physics options."""
-        return World(sleeping=self.sleeping, friction_anchors=self.friction_anchors)
+        return World(
+            sleeping=self.sleeping,
+            friction_anchors=self.friction_anchors,
+            rolling_resistance_m=self.rolling_resistance_m,
+        )
 
     def bases(self) -> tuple[Pose, ...]:
         if self.base_poses is not None:

@@ -52,20 +52,34 @@ class World:
             solver lets resting stacks creep: an exactly spawned 24-object target tilts a bridge
             past the contract's in-place thresholds within 30 s; with them it stands for 200 s
             (``tests/sim/test_world.py``).
+        rolling_resistance_m: the lever arm ``b`` of rolling resistance (m) at every contact
+            between objects and between an object and the table (0: none, PyBullet's default).
+            Bullet's contacts on a curved side gain energy: a cylinder lying still on the table
+            starts to roll by itself and speeds up to 0.2 m/s within 10 s, one that toppled keeps
+            rolling for metres. Wood rolling on wood has ``b`` ≈ 0.5–0.8 mm (textbook tables of
+            rolling resistance); with ``b`` = 0.5 mm a lying cylinder stays still and one rolling
+            at 0.3 m/s stops within about 0.25 m (``tests/sim/test_world.py``).
         sleeping: let objects at rest sleep (Bullet deactivation, see :data:`SLEEP_THRESHOLD`):
             no drift and no integration cost while nothing touches them. Bullet keeps a body
             awake while its broadphase box overlaps an awake one's (e.g. a moving arm's).
 
-    The executor's world uses both; the data engine's world (structure generation and its
+    The executor's world uses all three; the data engine's world (structure generation and its
     stability check, datasets) uses neither, so its scenes stay as they were generated.
     """
 
     def __init__(
-        self, gui: bool = False, sleeping: bool = False, friction_anchors: bool = False
+        self,
+        gui: bool = False,
+        sleeping: bool = False,
+        friction_anchors: bool = False,
+        rolling_resistance_m: float = 0.0,
     ) -> None:
+        if not rolling_resistance_m >= 0.0:
+            raise ValueError(f"rolling resistance must be >= 0 m, got {rolling_resistance_m}")
         self.gui = gui
         self.sleeping = sleeping
         self.friction_anchors = friction_anchors
+        self.rolling_resistance_m = rolling_resistance_m
         self.client_id = p.connect(p.GUI if gui else p.DIRECT)
         if self.client_id < 0:
             raise RuntimeError("could not start a PyBullet client")
@@ -101,10 +115,17 @@ class World:
             -1,
             lateralFriction=LATERAL_FRICTION,
             restitution=RESTITUTION,
+            rollingFriction=self._rolling_friction(),
             physicsClientId=cid,
         )
         self.objects = {}
         self.sim_time_s = 0.0
+
+    def _rolling_friction(self) -> float:
+        """Bullet's per-body rolling friction giving the contact lever arm
+        ``rolling_resistance_m``: Bullet combines two bodies' values as
+        ``r_a · μ_b + r_b · μ_a``, so with the same ``r`` and ``μ`` on both, ``r = b / (2 μ)``."""
+        return self.rolling_resistance_m / (2.0 * LATERAL_FRICTION)
 
     def reset(self) -> None:
         """Remove everything and start again with an empty table."""
@@ -142,6 +163,7 @@ class World:
             "lateralFriction": LATERAL_FRICTION,
             "restitution": RESTITUTION,
             "collisionMargin": 0.0,
+            "rollingFriction": self._rolling_friction(),
         }
         if self.friction_anchors:
             dynamics["frictionAnchor"] = 1
