@@ -288,8 +288,9 @@ def test_a_block_wedged_where_it_lies_is_pushed_out_to_clear_it() -> None:
     """The faults suite's scene 96 (seed 7): the nudge knocked pyramid 6 off onto the table,
     against lying ccuboid 1; it holds up what it is to stand on, but every lift of it hits 1.
     It could not be cleared and the closed loop gave up; now the clear task pushes it out
-    and the structure is built."""
-    result = _faults_suite_episode(96)
+    and the structure is built. In the world without rolling resistance, where it happened
+    (with it the nudge leaves 6 elsewhere)."""
+    result = _faults_suite_episode(96, rolling_resistance_m=0.0)
     assert any("object 6: cannot clear it" in e for e in result.events), result.events
     assert any(a.object_id == 6 and a.kind == "push" and a.success for a in result.actions)
     assert result.success, (result.failure, result.events)
