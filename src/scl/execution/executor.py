@@ -261,8 +261,9 @@ class ExecutorConfig:
     rolling_resistance_m: float = 0.0005
     """The world's contact options (:class:`~scl.sim.world.World`): friction anchors stop
     PyBullet's solver from creeping the built structure past the in-place thresholds while the
-    robot works on; sleeping freezes what nothing touches; rolling resistance (wood on wood)
-    stops a cylinder on its side from rolling away by itself or for metres once it toppled."""
+    robot works on; sleeping freezes what nothing touches; rolling resistance (wood on wood, at
+    the contacts of cylinders and roofs) stops a cylinder on its side from rolling away by
+    itself or for metres once it toppled."""
 
     def world(self) -> World:
         """A world with this configuration's physics options."""

@@ -24,6 +24,8 @@ TIME_STEP_S = 1.0 / 240.0
 LATERAL_FRICTION = 0.5
 RESTITUTION = 0.0
 TABLE_HALF_SIZE_M = 1.0
+ROUND_SHAPES = ("cylinder", "roof")
+"""Catalog shapes with a curved face they can roll or rock on (the roof on its arc)."""
 SLEEP_THRESHOLD = 1e-4
 """Bullet deactivation threshold of a sleeping-enabled object: the sum of its squared linear
 (m/s) and angular (rad/s) speeds must stay below this (≈ 1 cm/s or 0.01 rad/s) for Bullet's 2 s
@@ -52,13 +54,16 @@ class World:
             solver lets resting stacks creep: an exactly spawned 24-object target tilts a bridge
             past the contract's in-place thresholds within 30 s; with them it stands for 200 s
             (``tests/sim/test_world.py``).
-        rolling_resistance_m: the lever arm ``b`` of rolling resistance (m) at every contact
-            between objects and between an object and the table (0: none, PyBullet's default).
-            Bullet's contacts on a curved side gain energy: a cylinder lying still on the table
-            starts to roll by itself and speeds up to 0.2 m/s within 10 s, one that toppled keeps
-            rolling for metres. Wood rolling on wood has ``b`` ≈ 0.5–0.8 mm (textbook tables of
-            rolling resistance); with ``b`` = 0.5 mm a lying cylinder stays still and one rolling
-            at 0.3 m/s stops within about 0.25 m (``tests/sim/test_world.py``).
+        rolling_resistance_m: the lever arm ``b`` of rolling resistance (m) at every contact of
+            a block with a curved face (:data:`ROUND_SHAPES`), against the table or another
+            block (0: none, PyBullet's default). Bullet's contacts on a curved side gain
+            energy: a cylinder lying still on the table starts to roll by itself and speeds up
+            to 0.2 m/s within 10 s, one that toppled keeps rolling for metres. Wood rolling on
+            wood has ``b`` ≈ 0.5–0.8 mm (textbook tables of rolling resistance); with ``b`` =
+            0.5 mm a lying cylinder stays still and one rolling at 0.3 m/s stops within about
+            0.25 m (``tests/sim/test_world.py``). Flat blocks are left without it: they do not
+            roll, and at their contacts it would cost a solver that is nearly twice as slow and
+            bodies that fall asleep later.
         sleeping: let objects at rest sleep (Bullet deactivation, see :data:`SLEEP_THRESHOLD`):
             no drift and no integration cost while nothing touches them. Bullet keeps a body
             awake while its broadphase box overlaps an awake one's (e.g. a moving arm's).
@@ -115,17 +120,19 @@ class World:
             -1,
             lateralFriction=LATERAL_FRICTION,
             restitution=RESTITUTION,
-            rollingFriction=self._rolling_friction(),
             physicsClientId=cid,
         )
         self.objects = {}
         self.sim_time_s = 0.0
 
-    def _rolling_friction(self) -> float:
-        """Bullet's per-body rolling friction giving the contact lever arm
-        ``rolling_resistance_m``: Bullet combines two bodies' values as
-        ``r_a · μ_b + r_b · μ_a``, so with the same ``r`` and ``μ`` on both, ``r = b / (2 μ)``."""
-        return self.rolling_resistance_m / (2.0 * LATERAL_FRICTION)
+    def _rolling_friction(self, shape: str) -> float:
+        """Bullet's per-body rolling friction of a ``shape`` block: Bullet combines two bodies'
+        values as ``r_a · μ_b + r_b · μ_a``; with ``r = b / μ`` on round blocks only, a round
+        block's contact with the table or a flat block gets the lever arm ``b`` (two round
+        blocks touching: 2 ``b``)."""
+        if shape not in ROUND_SHAPES:
+            return 0.0
+        return self.rolling_resistance_m / LATERAL_FRICTION
 
     def reset(self) -> None:
         """Remove everything and start again with an empty table."""
@@ -163,7 +170,7 @@ class World:
             "lateralFriction": LATERAL_FRICTION,
             "restitution": RESTITUTION,
             "collisionMargin": 0.0,
-            "rollingFriction": self._rolling_friction(),
+            "rollingFriction": self._rolling_friction(spec.shape),
         }
         if self.friction_anchors:
             dynamics["frictionAnchor"] = 1
