@@ -214,6 +214,17 @@ def test_a_block_taken_off_a_dropped_one_waits_until_that_is_placed() -> None:
     assert result.success, (result.failure, result.events)
 
 
+def test_a_block_in_place_whose_correction_has_no_route_is_left_as_it_is() -> None:
+    """The faults suite's scene 47 (seed 7): the dropped pyramid 0 lies beside cube 7, which
+    is in place (3.4 mm / 0.028) but past the correction margin. Tcuboid 5 was taken off it
+    for the correction, which then found no route: 5 waited for 7, and 7 failed when the
+    deferrals ran out, with 5 and 0 left. Now 7 is left as it stands and the structure is
+    built."""
+    result = _faults_suite_episode(47)
+    assert any("object 7: in place, left as it is" in e for e in result.events), result.events
+    assert result.success, (result.failure, result.events)
+
+
 def test_a_retreat_ending_at_a_singularity_is_shortened() -> None:
     """The faults suite's scene 61 (seed 7), placed at the exact goals (as before objects
     followed their supports, which takes the episode another way): the straight retreat after

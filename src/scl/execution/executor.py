@@ -487,6 +487,9 @@ class Episode:
         self.retries: dict[int, int] = {oid: 0 for oid in self.goal}
         self.clear_requests: dict[int, int] = {oid: 0 for oid in self.goal}
         self.no_routes: dict[int, int] = {}
+        self.left_as_is: set[int] = set()
+        """Closed loop: placed objects whose margin correction found no route; corrected again
+        only once out of the contract's in-place thresholds."""
         self.retry_after: dict[int, int] = {}
         """Object without a route → the number of actions after which it is tried again."""
         self.pushes: dict[int, int] = {oid: 0 for oid in self.goal}
@@ -770,6 +773,10 @@ class Episode:
         two goals overlap (estimated target poses), and moving it away cannot help."""
         if self.status.get(oid) != "placed" or oid not in self.goal:
             return False
+        return self._believed_in_place(oid)
+
+    def _believed_in_place(self, oid: int) -> bool:
+        """``oid`` is believed within the contract's in-place thresholds of its goal."""
         dp, _, ds, _ = object_errors(self.shapes[oid], self.belief[oid], self.goal[oid])
         return dp <= IN_PLACE_POSITION_M and ds <= IN_PLACE_ORIENTATION
 
@@ -1336,6 +1343,14 @@ class Episode:
         self.events.append(f"t={self._now_s():.2f}s object {oid}: {reason}")
         # Still no route: the neighbours taken off for it need not wait for it any longer.
         self._stop_waiting_for(oid, list(self.unbuilt_for[oid]))
+        if self.kind[oid] == "correction" and self._believed_in_place(oid):
+            # Corrected only to keep a margin (``correction_fraction``), it is in place as it
+            # stands: left so, what rests on it can go on (it would wait for it, and fail with
+            # it when the deferrals run out).
+            self.status[oid] = "placed"
+            self.left_as_is.add(oid)
+            self.events.append(f"t={self._now_s():.2f}s object {oid}: in place, left as it is")
+            return
         if self.no_routes[oid] > self.cfg.max_no_route_retries:
             self.status[oid] = "failed"
         else:
@@ -1506,6 +1521,10 @@ class Episode:
         for oid, st in self.status.items():
             if st != "placed" or oid in busy:
                 continue
+            if oid in self.left_as_is:
+                if self._believed_in_place(oid):
+                    continue
+                self.left_as_is.discard(oid)
             dp, _, ds, _ = object_errors(self.shapes[oid], self.belief[oid], self.goal[oid])
             if dp > frac * IN_PLACE_POSITION_M or ds > frac * IN_PLACE_ORIENTATION:
                 self.retries[oid] += 1
