@@ -225,6 +225,17 @@ def test_a_block_in_place_whose_correction_has_no_route_is_left_as_it_is() -> No
     assert result.success, (result.failure, result.events)
 
 
+def test_an_object_without_a_route_when_nothing_else_is_left_gets_the_last_resort_margins():
+    """The faults suite's scene 72 (seed 7): the nudge knocked bridge tcuboid 2 onto the
+    table among placed blocks; every route keeps 2–3.5 mm where the margins ask 4 mm, no push
+    reaches it, and nothing else was left to do: the episode ended with 2 and the block that
+    rests on it left. One more search with half the margins finds a way, and the structure is
+    built."""
+    result = _faults_suite_episode(72)
+    assert any("object 2: no route: last-resort margins" in e for e in result.events)
+    assert result.success, (result.failure, result.events)
+
+
 def test_a_retreat_ending_at_a_singularity_is_shortened() -> None:
     """The faults suite's scene 61 (seed 7), placed at the exact goals (as before objects
     followed their supports, which takes the episode another way): the straight retreat after

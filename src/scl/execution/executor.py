@@ -177,6 +177,20 @@ class ExecutorConfig:
     such waypoints deviates from the line by micrometres)."""
     search: SearchConfig = field(default_factory=SearchConfig)
     margins: Margins = field(default_factory=Margins)
+    last_resort_margins: Margins = field(
+        default_factory=lambda: Margins(
+            arm_object=0.002,
+            tool_table=0.001,
+            arm_table=0.005,
+            held_object=0.002,
+            held_table=0.001,
+            held_arm=0.002,
+        )
+    )
+    """Closed loop: half the clearances, for an object about to be given up for want of a
+    route (its deferrals used up, or nothing else left to do that could free its way): one
+    more route search with these before it fails. The closed loop sees and corrects a touch
+    that the tighter way may bring; the arms keep their clearance to each other."""
     follow_supports_max_m: float = 0.004
     follow_supports_min_m: float = 0.001
     """Closed loop: an object is placed where its goal lies relative to its supports as they
@@ -466,6 +480,11 @@ class Episode:
             RouteFinder(arm, i, self.scene, cfg.leg, cfg.search, spots[i], cfg.margins)
             for i, arm in enumerate(self.arms)
         ]
+        last = replace(cfg.last_resort_margins, arm_arm=cfg.margins.arm_arm)
+        self.last_resort_finders = [
+            RouteFinder(arm, i, self.scene, cfg.leg, cfg.search, spots[i], last)
+            for i, arm in enumerate(self.arms)
+        ]
         self.shapes = {o.id: o.shape for o in self.initial.objects}
         self.correspondence = {s.target_object: s.initial_object for s in self.plan.steps}
         self.goal = {s.initial_object: s.place_pose for s in self.plan.steps}
@@ -488,6 +507,8 @@ class Episode:
         self.clear_requests: dict[int, int] = {oid: 0 for oid in self.goal}
         self.no_routes: dict[int, int] = {}
         self.left_as_is: set[int] = set()
+        self.last_resort: set[int] = set()
+        """Closed loop: objects whose route search now keeps ``last_resort_margins``."""
         """Closed loop: placed objects whose margin correction found no route; corrected again
         only once out of the contract's in-place thresholds."""
         self.retry_after: dict[int, int] = {}
@@ -931,6 +952,12 @@ class Episode:
                     self._verify()
                     continue
                 if not self._work_left() or (not others_busy and idle > 2):
+                    waiting = [o for o in self._waiting_in_vain() if self._to_last_resort(o)]
+                    if waiting:
+                        for o in waiting:
+                            self.retry_after.pop(o)
+                        idle = 0
+                        continue
                     return
                 idle += 1 if not others_busy else 0
                 if len(self.arms) > 1:
@@ -1352,10 +1379,30 @@ class Episode:
             self.events.append(f"t={self._now_s():.2f}s object {oid}: in place, left as it is")
             return
         if self.no_routes[oid] > self.cfg.max_no_route_retries:
-            self.status[oid] = "failed"
+            if self._to_last_resort(oid):
+                self.status[oid] = "todo"
+                self.retry_after.pop(oid, None)
+            else:
+                self.status[oid] = "failed"
         else:
             self.status[oid] = "todo"
             self.retry_after[oid] = len(self.actions) + 2 ** (self.no_routes[oid] - 1)
+
+    def _to_last_resort(self, oid: int) -> bool:
+        """Closed loop: ``oid``, about to be given up for want of a route, gets one more search
+        with the last-resort margins (``False``: it had it already, or open loop)."""
+        if not self.cfg.closed_loop or oid in self.last_resort:
+            return False
+        self.last_resort.add(oid)
+        self.events.append(f"t={self._now_s():.2f}s object {oid}: no route: last-resort margins")
+        return True
+
+    def _waiting_in_vain(self) -> list[int]:
+        """Objects waiting to be tried again after more actions when no action is left that
+        could come first (nothing else to do, no arm busy): the wait would end the episode."""
+        if any(o is not None for o in self.active.values()) or self.pending_clear:
+            return []
+        return [o for o in self.retry_after if self.status[o] == "todo"]
 
     def _do_task_inner(self, i: int, task: _Task) -> Generator[None, None, None]:
         arm = self.arms[i]
@@ -1364,7 +1411,7 @@ class Episode:
         if task.kind != "clear":
             exact = self._noisy(task.goal)
             goal = self._following_supports(exact, task.supports)
-        finder = self.finders[i]
+        finder = (self.last_resort_finders if oid in self.last_resort else self.finders)[i]
 
         def find_route():
             """A route for the task from the arm's joints and the current beliefs."""
