@@ -507,10 +507,10 @@ class Episode:
         self.clear_requests: dict[int, int] = {oid: 0 for oid in self.goal}
         self.no_routes: dict[int, int] = {}
         self.left_as_is: set[int] = set()
-        self.last_resort: set[int] = set()
-        """Closed loop: objects whose route search now keeps ``last_resort_margins``."""
         """Closed loop: placed objects whose margin correction found no route; corrected again
         only once out of the contract's in-place thresholds."""
+        self.last_resort: set[int] = set()
+        """Closed loop: objects whose route search now keeps ``last_resort_margins``."""
         self.retry_after: dict[int, int] = {}
         """Object without a route → the number of actions after which it is tried again."""
         self.pushes: dict[int, int] = {oid: 0 for oid in self.goal}

@@ -69,7 +69,7 @@ class World:
             awake while its broadphase box overlaps an awake one's (e.g. a moving arm's).
 
     The executor's world uses all three; the data engine's world (structure generation and its
-    stability check, datasets) uses neither, so its scenes stay as they were generated.
+    stability check, datasets) uses none, so its scenes stay as they were generated.
     """
 
     def __init__(
