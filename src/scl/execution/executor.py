@@ -952,10 +952,7 @@ class Episode:
                     self._verify()
                     continue
                 if not self._work_left() or (not others_busy and idle > 2):
-                    waiting = [o for o in self._waiting_in_vain() if self._to_last_resort(o)]
-                    if waiting:
-                        for o in waiting:
-                            self.retry_after.pop(o)
+                    if [o for o in self._waiting_in_vain() if self._to_last_resort(o)]:
                         idle = 0
                         continue
                     return
@@ -1379,10 +1376,7 @@ class Episode:
             self.events.append(f"t={self._now_s():.2f}s object {oid}: in place, left as it is")
             return
         if self.no_routes[oid] > self.cfg.max_no_route_retries:
-            if self._to_last_resort(oid):
-                self.status[oid] = "todo"
-                self.retry_after.pop(oid, None)
-            else:
+            if not self._to_last_resort(oid):
                 self.status[oid] = "failed"
         else:
             self.status[oid] = "todo"
@@ -1390,10 +1384,12 @@ class Episode:
 
     def _to_last_resort(self, oid: int) -> bool:
         """Closed loop: ``oid``, about to be given up for want of a route, gets one more search
-        with the last-resort margins (``False``: it had it already, or open loop)."""
+        with the last-resort margins, at once (``False``: it had it already, or open loop)."""
         if not self.cfg.closed_loop or oid in self.last_resort:
             return False
         self.last_resort.add(oid)
+        self.status[oid] = "todo"
+        self.retry_after.pop(oid, None)
         self.events.append(f"t={self._now_s():.2f}s object {oid}: no route: last-resort margins")
         return True
 
