@@ -236,6 +236,18 @@ def test_an_object_without_a_route_when_nothing_else_is_left_gets_the_last_resor
     assert result.success, (result.failure, result.events)
 
 
+def test_a_block_dropped_under_an_overhang_is_lifted_out_sideways() -> None:
+    """The faults suite's scene 148 (seed 7): an injected grip loss dropped pyramid 2, the top
+    block, upright beside cylinder 6 and partly under pyramid 4, which lies flat across two
+    cylinders 3 cm above 2's apex. Every straight lift hit 4, no push reached it, and the
+    structure was left unfinished. The last resort slides it out first (up 15 mm, sideways
+    30 mm, then up), and the structure is built."""
+    result = _faults_suite_episode(148)
+    assert any("object 2: no route: last-resort margins" in e for e in result.events)
+    assert any("object 2: lift slides 30 mm sideways" in e for e in result.events), result.events
+    assert result.success, (result.failure, result.events)
+
+
 def test_a_retreat_ending_at_a_singularity_is_shortened() -> None:
     """The faults suite's scene 61 (seed 7), placed at the exact goals (as before objects
     followed their supports, which takes the episode another way): the straight retreat after

@@ -49,6 +49,7 @@ from scl.execution.legs import (
     LegPlan,
     check_leg_paths,
     check_trajectory,
+    lift_waypoints,
     object_top_z,
     retreat_pose,
     solve_leg,
@@ -191,6 +192,10 @@ class ExecutorConfig:
     route (its deferrals used up, or nothing else left to do that could free its way): one
     more route search with these before it fails. The closed loop sees and corrects a touch
     that the tighter way may bring; the arms keep their clearance to each other."""
+    last_resort_lift_slides_m: tuple[float, ...] = (0.03, 0.05)
+    """Closed loop: that last search also tries sliding lifts of these sideways lengths
+    (``SearchConfig.lift_slides_m``) where a straight lift is blocked (a block dropped partly
+    under an overhang)."""
     follow_supports_max_m: float = 0.004
     follow_supports_min_m: float = 0.001
     """Closed loop: an object is placed where its goal lies relative to its supports as they
@@ -481,8 +486,9 @@ class Episode:
             for i, arm in enumerate(self.arms)
         ]
         last = replace(cfg.last_resort_margins, arm_arm=cfg.margins.arm_arm)
+        last_search = replace(cfg.search, lift_slides_m=cfg.last_resort_lift_slides_m)
         self.last_resort_finders = [
-            RouteFinder(arm, i, self.scene, cfg.leg, cfg.search, spots[i], last)
+            RouteFinder(arm, i, self.scene, cfg.leg, last_search, spots[i], last)
             for i, arm in enumerate(self.arms)
         ]
         self.shapes = {o.id: o.shape for o in self.initial.objects}
@@ -1791,19 +1797,25 @@ class Episode:
             return lost() or grip.held_body_in_contact()
 
         try:
-            tool = arm.tool_pose()
-            out = yield from self._move(
-                i,
-                linear_trajectory(
-                    arm, arm.joint_positions(), _at_height(tool, hover), cfg.lift_speed_m_s
-                ),
-                lost,
-            )
-            if not out.success or not grip.holding():
-                grip.release()
-                return fail(
-                    "lift: " + ("grip lost" if out.success else out.reason), picked=True, lost=True
+            waypoints = lift_waypoints(arm.tool_pose(), hover, plan.lift_slide_m, cfg)
+            if plan.lift_slide_m is not None:
+                self.events.append(
+                    f"t={self._now_s():.2f}s object {oid}: lift slides "
+                    f"{1000 * float(np.linalg.norm(plan.lift_slide_m)):.0f} mm sideways"
                 )
+            for waypoint in waypoints:
+                out = yield from self._move(
+                    i,
+                    linear_trajectory(arm, arm.joint_positions(), waypoint, cfg.lift_speed_m_s),
+                    lost,
+                )
+                if not out.success or not grip.holding():
+                    grip.release()
+                    return fail(
+                        "lift: " + ("grip lost" if out.success else out.reason),
+                        picked=True,
+                        lost=True,
+                    )
             release_goal = _translated(leg.place_pose, [0.0, 0.0, cfg.release_height_m])
             tool_release = Pose.from_matrix(release_goal.as_matrix() @ np.linalg.inv(T_tool_object))
             q_above = arm.solve_ik(

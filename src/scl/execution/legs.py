@@ -53,6 +53,12 @@ class LegConfig:
     descend_speed_m_s: float = 0.25
     contact_speed_m_s: float = 0.03
     lift_speed_m_s: float = 0.25
+    slide_rise_m: float = 0.015
+    """A sliding lift (``LegPlan.lift_slide_m``) raises the held object this much before it
+    moves sideways."""
+    slide_free_m: float = 0.008
+    """The first this much of a slide may stay within the margins of the neighbours beside the
+    held object, as its straight rise does (a slide towards one ends in it and is refused)."""
     check_every_steps: int = 8
     """Collision-check every this many trajectory samples (8 steps ≈ 1/30 s)."""
     max_face_down_z: float = -0.05
@@ -128,6 +134,10 @@ class LegPlan:
     q_release: FloatArray
     cost: float
     fully_checked: bool = False
+    lift_slide_m: FloatArray | None = None
+    """Horizontal offset (world x, y) of a sliding lift: the held object rises
+    ``LegConfig.slide_rise_m``, moves this far sideways, then rises to the hover height (a
+    block standing partly under an overhang); ``None``: straight up."""
 
 
 def _translated(pose: Pose, offset: FloatArray) -> Pose:
@@ -138,6 +148,22 @@ def _at_height(pose: Pose, z_m: float) -> Pose:
     position = pose.position_array.copy()
     position[2] = z_m
     return Pose.from_arrays(position, pose.orientation_array)
+
+
+def lift_waypoints(
+    tool_grasp: Pose, hover_z_m: float, slide_xy_m: FloatArray | None, cfg: LegConfig
+) -> list[Pose]:
+    """The tool poses a lift passes through after the grasp at ``tool_grasp``: straight up to
+    ``hover_z_m``; or, with a slide, up ``cfg.slide_rise_m``, sideways by ``slide_xy_m`` (its
+    first ``cfg.slide_free_m`` a waypoint of its own), then up. The neighbours beside the held
+    object are ignored up to the second waypoint (:func:`check_leg_paths`)."""
+    if slide_xy_m is None:
+        return [_at_height(tool_grasp, hover_z_m)]
+    slide = np.array([slide_xy_m[0], slide_xy_m[1], 0.0])
+    risen = _translated(tool_grasp, np.array([0.0, 0.0, cfg.slide_rise_m]))
+    free = _translated(risen, slide * min(1.0, cfg.slide_free_m / np.linalg.norm(slide)))
+    slid = _translated(risen, slide)
+    return [risen, free, slid, _at_height(slid, hover_z_m)]
 
 
 def held_radius_m(shape: str, T_object_tool: FloatArray) -> float:
@@ -470,23 +496,27 @@ def check_leg_paths(
         if reason is not None:
             return f"approach: {reason}"
         scene.move_object(oid, None)
-        lift = linear_trajectory(
-            arm, plan.q_grasp, _at_height(plan.tool_grasp, plan.hover_pick_z_m), cfg.lift_speed_m_s
-        )
-        if isinstance(lift, str):
-            return f"lift: {lift}"
-        reason = _check_samples(
-            scene,
-            arm_index,
-            lift,
-            every,
-            skip_below_z_m=plan.tool_grasp.position[2] + 0.012,
-            held=held,
-            margins=m,
-            held_ignore_objects=neighbours,
-        )
-        if reason is not None:
-            return f"lift: {reason}"
+        waypoints = lift_waypoints(plan.tool_grasp, plan.hover_pick_z_m, plan.lift_slide_m, cfg)
+        lift = None
+        for k, waypoint in enumerate(waypoints):
+            q_from = plan.q_grasp if lift is None else lift.final_q_rad
+            lift = linear_trajectory(arm, q_from, waypoint, cfg.lift_speed_m_s)
+            if isinstance(lift, str):
+                return f"lift: {lift}"
+            # The rise and a slide's first millimetres leave the neighbours beside and below;
+            # the rest of a slide moves past them.
+            reason = _check_samples(
+                scene,
+                arm_index,
+                lift,
+                every,
+                skip_below_z_m=plan.tool_grasp.position[2] + 0.012 if k == 0 else None,
+                held=held,
+                margins=m,
+                held_ignore_objects=neighbours if k <= 1 else (),
+            )
+            if reason is not None:
+                return f"lift: {reason}"
         transport = joint_trajectory(
             arm, lift.final_q_rad, plan.q_above_place, cfg.joint_speed_rad_s
         )

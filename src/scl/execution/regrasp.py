@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -60,6 +60,10 @@ class SearchConfig:
     """A re-grasp spot keeps this horizontal distance from every other object's centre."""
     site_rim_clearance_m: float = 0.002
     """A tilted cup's lowest rim point stays this high above the table."""
+    lift_slides_m: tuple[float, ...] = ()
+    """Sideways lengths of the sliding lifts (``LegPlan.lift_slide_m``, in the eight directions
+    of ``yaws_rad``) tried when a leg's straight lift is blocked; none by default (the closed
+    loop's last resort tries them)."""
 
 
 @dataclass(frozen=True)
@@ -245,8 +249,26 @@ class RouteFinder:
             )
             if reason is None:
                 return plan
+            if reason.startswith("lift:"):
+                slid = self._sliding_lift(q_start, plan)
+                if slid is not None:
+                    return slid
             last = reason
         return last
+
+    def _sliding_lift(self, q_start: FloatArray, plan: LegPlan) -> LegPlan | None:
+        """``plan`` with the first sliding lift of ``SearchConfig.lift_slides_m`` whose motions
+        are all clear, shortest first (``None``: none is)."""
+        for length in self.search.lift_slides_m:
+            for yaw in self.search.yaws_rad:
+                slide = length * np.array([math.cos(yaw), math.sin(yaw)])
+                slid = replace(plan, lift_slide_m=slide)
+                reason = check_leg_paths(
+                    self.arm, self.arm_index, self.scene, q_start, slid, self.cfg, self.margins
+                )
+                if reason is None:
+                    return slid
+        return None
 
     def _first_leg(
         self,
