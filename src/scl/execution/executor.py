@@ -1730,6 +1730,12 @@ class Episode:
         def fail(reason: str, picked=False, lost=False) -> _LegOutcome:
             return _LegOutcome(picked, False, lost, reason, deferred=reason.endswith(GAVE_WAY))
 
+        def dropped(stage: str, out: MotionOutcome) -> _LegOutcome:
+            """A held motion that failed or lost the grip: let go, and say which."""
+            grip.release()
+            why = "grip lost" if out.success else out.reason
+            return fail(f"{stage}: {why}", picked=True, lost=True)
+
         tool = arm.tool_pose()
         if tool.position[2] < hover - 0.002:
             rise = linear_trajectory(
@@ -1810,12 +1816,7 @@ class Episode:
                     lost,
                 )
                 if not out.success or not grip.holding():
-                    grip.release()
-                    return fail(
-                        "lift: " + ("grip lost" if out.success else out.reason),
-                        picked=True,
-                        lost=True,
-                    )
+                    return dropped("lift", out)
             release_goal = _translated(leg.place_pose, [0.0, 0.0, cfg.release_height_m])
             tool_release = Pose.from_matrix(release_goal.as_matrix() @ np.linalg.inv(T_tool_object))
             q_above = arm.solve_ik(
@@ -1860,12 +1861,7 @@ class Episode:
             if claims:
                 self.place_future[i] = future
             if not out.success or not grip.holding():
-                grip.release()
-                return fail(
-                    "transport: " + ("grip lost" if out.success else out.reason),
-                    picked=True,
-                    lost=True,
-                )
+                return dropped("transport", out)
             near = _translated(tool_release, [0.0, 0.0, cfg.slow_zone_m])
             for target, speed in (
                 (near, cfg.descend_speed_m_s),
@@ -1875,12 +1871,7 @@ class Episode:
                     i, linear_trajectory(arm, arm.joint_positions(), target, speed), lowered
                 )
                 if not out.success or not grip.holding():
-                    grip.release()
-                    return fail(
-                        "lower: " + ("grip lost" if out.success else out.reason),
-                        picked=True,
-                        lost=True,
-                    )
+                    return dropped("lower", out)
                 if out.stopped_early:
                     break
             yield from wait(arm, 0.15)
