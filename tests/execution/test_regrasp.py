@@ -63,9 +63,10 @@ def test_a_straight_lift_goes_up_and_a_sliding_one_rises_moves_aside_then_rises(
 
 
 def test_a_block_under_an_overhang_has_a_route_only_with_sliding_lifts() -> None:
-    """The state scene 148 of the faults suite was left in: every other block at its goal,
-    pyramid 2 dropped under pyramid 4's overhang. With the last resort's margins and no
-    sliding lifts, every straight lift hits 4; with them, the route lifts 2 out sideways."""
+    """The state scene 148 of the faults suite was left in (``SCENE_148_LEFT``): the other
+    blocks in place, pyramid 2 dropped under pyramid 4's overhang. With the last resort's
+    margins and no sliding lifts, every straight lift hits 4; with them, the route lifts 2 out
+    sideways."""
     target, initial = _generated_open_scene(148)
     plan = ground_truth_plan(target, initial)
     cfg = ExecutorConfig(closed_loop=True)

@@ -497,10 +497,9 @@ def check_leg_paths(
             return f"approach: {reason}"
         scene.move_object(oid, None)
         waypoints = lift_waypoints(plan.tool_grasp, plan.hover_pick_z_m, plan.lift_slide_m, cfg)
-        lift = None
+        q_lift = plan.q_grasp
         for k, waypoint in enumerate(waypoints):
-            q_from = plan.q_grasp if lift is None else lift.final_q_rad
-            lift = linear_trajectory(arm, q_from, waypoint, cfg.lift_speed_m_s)
+            lift = linear_trajectory(arm, q_lift, waypoint, cfg.lift_speed_m_s)
             if isinstance(lift, str):
                 return f"lift: {lift}"
             # The rise and a slide's first millimetres leave the neighbours beside and below;
@@ -517,9 +516,8 @@ def check_leg_paths(
             )
             if reason is not None:
                 return f"lift: {reason}"
-        transport = joint_trajectory(
-            arm, lift.final_q_rad, plan.q_above_place, cfg.joint_speed_rad_s
-        )
+            q_lift = lift.final_q_rad
+        transport = joint_trajectory(arm, q_lift, plan.q_above_place, cfg.joint_speed_rad_s)
         reason = _check_samples(scene, arm_index, transport, every, held=held, margins=m)
         if reason is not None:
             return f"transport: {reason}"
