@@ -3,6 +3,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from scl.cli import main
 from scl.core.capture import read_capture
@@ -15,10 +16,13 @@ def run(*args):
     return subprocess.run([sys.executable, "-m", "scl.cli", *args], capture_output=True, text=True)
 
 
-def test_every_command_has_help():
+def test_every_command_has_help(capsys):
+    """In this process (the entry point itself runs as a program in the demo test)."""
     for cmd in ("generate", "render", "demo", "plan", "run", "train", "evaluate-graph"):
-        result = run(cmd, "--help")
-        assert result.returncode == 0 and "usage" in result.stdout
+        with pytest.raises(SystemExit) as exit_:
+            main([cmd, "--help"])
+        assert exit_.value.code == 0
+        assert "usage" in capsys.readouterr().out, cmd
 
 
 def test_render_writes_a_capture_folder_that_reads_back(tmp_path):
@@ -49,6 +53,7 @@ def test_render_of_a_malformed_scene_is_a_one_line_error(tmp_path):
     assert not (tmp_path / "c").exists()
 
 
+@pytest.mark.slow
 def test_demo_runs_the_whole_pipeline(tmp_path):
     out = tmp_path / "demo"
     result = run("demo", "--out", str(out), "--seed", "1")

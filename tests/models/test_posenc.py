@@ -43,9 +43,16 @@ def test_directions_count_norm_and_no_antipodes():
     assert off.abs().max() < 1 - 1e-6  # no duplicates and no antipodal pairs
     full = geodesic_directions(2, remove_antipodal=False, dtype=torch.float64)
     assert full.shape == (42, 3)  # 12 vertices + 30 edge midpoints
-    # the full set is closed under negation and is exactly {+d} U {-d}
+    # the full set is closed under negation and is exactly {+d} U {-d}: every direction of
+    # one set has its twin in the other, compared coordinate by coordinate (subtraction is
+    # exactly rounded, so twins differ only by the few ulps the normalisation's 3-term sum may
+    # round differently: 1e-12 is ~4500 ulps of 1.0 in float64). torch.cdist is no use here:
+    # its matrix-product path loses ~1e-8 to cancellation, and by how much depends on the
+    # CPU's kernels.
     both = torch.cat([d, -d])
-    assert (torch.cdist(full, both).min(dim=1).values < 1e-9).all()
+    gap = (full[:, None, :] - both[None, :, :]).abs().amax(dim=2)
+    assert (gap.min(dim=1).values < 1e-12).all()
+    assert (gap.min(dim=0).values < 1e-12).all()
     # frequency 4 (recursive subdivision applied twice) would give 81, not 21
     assert geodesic_directions(4).shape == (81, 3)
     assert geodesic_directions(1).shape == (6, 3)

@@ -251,7 +251,13 @@ def test_ground_truth_features(tiny_dataset):
     path = build_graph_cache(data, source, progress=False)
     graphs, meta = load_graph_cache(path)
     assert len(graphs) == 3 and meta["source"]["kind"] == "ground-truth"
-    np.testing.assert_array_equal(graphs[0].embeddings, g.embeddings)
+    # The cache is computed again, not copied: the same float32 forward pass, whose sums
+    # torch may reduce in another order (another kernel, blocking or thread count). Embeddings
+    # are O(1), so such differences stay within a few float32 ulps (eps 1.2e-7; 9e-9 seen on
+    # an AMD EPYC); 1e-6 absolute and relative keeps them out and still catches a lossy cache
+    # (float16 storage would be off by ~1e-3).
+    assert graphs[0].embeddings.dtype == g.embeddings.dtype
+    np.testing.assert_allclose(graphs[0].embeddings, g.embeddings, rtol=1e-6, atol=1e-6)
     assert build_graph_cache(data, source, progress=False) == path  # reused
 
 

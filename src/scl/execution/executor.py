@@ -688,8 +688,15 @@ class Episode:
     # ================================================================== run
 
     def run(self) -> EpisodeResult:
-        failure = None
+        """Set the episode up, execute it and score it."""
         self._setup()
+        return self._run_set_up()
+
+    def _run_set_up(self) -> EpisodeResult:
+        """Execute and score an episode already set up (:meth:`_setup`): tests change its
+        state in between to build the situation they test (a block already off, wedged or
+        without a route)."""
+        failure = None
         try:
             programs = {i: self._arm_program(i) for i in range(len(self.arms))}
             try:

@@ -332,8 +332,12 @@ class RouteFinder:
     ) -> Route | str:
         """A route for ``object_id`` from ``start`` to ``goal`` (or why there is none).
 
-        The first leg is fully checked (every motion); later legs are checked at their key
-        configurations and re-planned from the observed pose after the previous leg."""
+        The first leg is fully checked (every motion), and so is the last one (from the
+        previous leg's end; its lowering into the goal does not depend on where the object was
+        set down before, and a route whose final lowering is blocked — a goal under an
+        overhang — would otherwise be re-planned after every put-down and re-grasped until the
+        action cap); legs between are checked at their key configurations. Every leg after the
+        first is re-planned from the observed pose after the previous one."""
         top_z = Heights.of(shapes, {k: v for k, v in believed.items() if k != object_id})
         goals = goal_equivalents(shape, goal)
         plan, why = self._first_leg(
@@ -469,7 +473,7 @@ class RouteFinder:
                 goal_supports if last else (),
                 top_z,
                 limit,
-                k == 0,
+                k == 0 or last,
             )
             if plan is None:
                 return f"re-grasp leg {k + 1}: {why}"
