@@ -45,6 +45,28 @@ def _set_up(initial: SceneSpec, goals: dict[int, Pose], **config) -> Episode:
     return episode
 
 
+def _run(
+    initial: SceneSpec,
+    goals: dict[int, Pose],
+    placed: tuple[int, ...] = (),
+    supports: dict[int, tuple[int, ...]] | None = None,
+    **config,
+):
+    """Set up as :func:`_set_up`, with the objects ``placed`` already placed (where the
+    initial scene has them) and ``supports`` (object → its supports), then run: (episode,
+    result)."""
+    episode = _set_up(initial, goals, **config)
+    episode.supports.update(supports or {})
+    for oid in placed:
+        episode.status[oid] = "placed"
+    return episode, episode._run_set_up()
+
+
+def _at(x: float, y: float, z: float) -> Pose:
+    """A pose at (x, y, z) m in the catalog's canonical orientation."""
+    return Pose.from_arrays((x, y, z), (0.0, 0.0, 0.0, 1.0))
+
+
 def _events(result, oid: int, text: str) -> list[str]:
     return [e for e in result.events if f"object {oid}: {text}" in e]
 
@@ -55,7 +77,7 @@ def test_a_block_in_place_whose_correction_has_no_route_is_left_as_it_is() -> No
     above its top. No grasp of it reaches (no push either), so the correction has no route;
     the block is left as it stands, in place, and the episode ends a success. A block out of
     place is not left so, and one left so that drifts out of place is corrected again."""
-    goal = Pose.from_arrays((0.0, 0.0, 0.0075), (0.0, 0.0, 0.0, 1.0))
+    goal = _at(0.0, 0.0, 0.0075)
     initial = SceneSpec(
         (
             obj(0, "scuboid", (0.009, 0.0, 0.0075)),
@@ -79,7 +101,7 @@ def test_a_block_in_place_whose_correction_has_no_route_is_left_as_it_is() -> No
     episode = _set_up(initial, {0: goal})
     try:
         episode.status[0], episode.kind[0] = "active", "correction"
-        far = Pose.from_arrays((0.012, 0.0, 0.0075), (0.0, 0.0, 0.0, 1.0))
+        far = _at(0.012, 0.0, 0.0075)
         episode.belief[0] = far
         episode._defer(0, "no route: (test)")
         assert episode.status[0] == "todo" and 0 not in episode.left_as_is
@@ -119,8 +141,7 @@ def test_an_object_without_a_route_when_nothing_else_is_left_gets_the_last_resor
     which finds a route with half the margins (no sliding lift: they are switched off here),
     and the block is placed."""
     goal = Pose.from_arrays((0.05, -0.25, 0.015), ALONG_X)
-    episode = _set_up(_walled_in_tcuboid(0.0015), {0: goal}, last_resort_lift_slides_m=())
-    result = episode._run_set_up()
+    episode, result = _run(_walled_in_tcuboid(0.0015), {0: goal}, last_resort_lift_slides_m=())
     no_route = [e for e in _events(result, 0, "no route") if "last-resort" not in e]
     assert len(no_route) == 1 and "no cup site" in no_route[0], result.events
     assert episode.cfg.max_no_route_retries > 1
@@ -149,9 +170,8 @@ def test_a_block_dropped_under_an_overhang_is_lifted_out_sideways() -> None:
     off here (they are the next tests' subject). The last resort slides it out first (up
     15 mm, 30 mm sideways, away from the overhang, then up: the slide needs 5 mm plus the
     2 mm margin, so 30 mm clears it by 23 mm), and it is placed."""
-    goal = Pose.from_arrays((0.15, -0.2, 0.015), (0.0, 0.0, 0.0, 1.0))
-    episode = _set_up(_overhang(0.025), {0: goal}, max_pushes_per_object=0)
-    result = episode._run_set_up()
+    goal = _at(0.15, -0.2, 0.015)
+    _, result = _run(_overhang(0.025), {0: goal}, max_pushes_per_object=0)
     no_route = [e for e in _events(result, 0, "no route") if "last-resort" not in e]
     assert no_route and "lift: held object hits object 3" in no_route[0], result.events
     assert _events(result, 0, "no route: last-resort margins"), result.events
@@ -169,11 +189,10 @@ def test_a_block_wedged_where_it_lies_is_pushed_out_to_clear_it() -> None:
     0 is placed at its goal and 1 at its own."""
     initial = SceneSpec((obj(0, "cube", (0.0, 0.3, 0.015)), *_pillar_with_overhang(-0.037)))
     goals = {
-        0: Pose.from_arrays((0.0, -0.062, 0.015), (0.0, 0.0, 0.0, 1.0)),
-        1: Pose.from_arrays((0.1, 0.2, 0.015), (0.0, 0.0, 0.0, 1.0)),
+        0: _at(0.0, -0.062, 0.015),
+        1: _at(0.1, 0.2, 0.015),
     }
-    episode = _set_up(initial, goals)
-    result = episode._run_set_up()
+    _, result = _run(initial, goals)
     assert _events(result, 0, "first move [1] out of the way"), result.events
     assert _events(result, 1, "cannot clear it"), result.events
     done = [(a.object_id, a.kind) for a in result.actions if a.success]
@@ -200,8 +219,7 @@ def test_a_block_no_grasp_reaches_where_it_lies_is_pushed_looked_at_and_placed()
     """Cube 1 under the overhang (every lift hits the tcuboid) is pushed towards the arm, out
     from under it, looked at again, and placed from where it then lies."""
     initial = SceneSpec(tuple(_pillar_with_overhang(-0.037)))
-    episode = _set_up(initial, {1: Pose.from_arrays((0.1, 0.2, 0.015), (0.0, 0.0, 0.0, 1.0))})
-    result = episode._run_set_up()
+    _, result = _run(initial, {1: _at(0.1, 0.2, 0.015)})
     assert [(a.kind, a.success) for a in result.actions] == [("push", True), ("place", True)]
     assert _events(result, 1, "pushed by arm 0"), result.events
     assert result.success, (result.failure, result.events)
@@ -213,11 +231,10 @@ def test_an_object_without_a_route_is_tried_again_after_other_moves() -> None:
     first (every lift hits 3; pushes are switched off here), so 0 waits until another action
     has been done — 3 is moved to its own goal — and then gets a route and is placed."""
     goals = {
-        0: Pose.from_arrays((0.15, -0.2, 0.015), (0.0, 0.0, 0.0, 1.0)),
+        0: _at(0.15, -0.2, 0.015),
         3: Pose.from_arrays((0.1, 0.2, 0.015), ALONG_Y),
     }
-    episode = _set_up(_overhang(0.025), goals, max_pushes_per_object=0)
-    result = episode._run_set_up()
+    _, result = _run(_overhang(0.025), goals, max_pushes_per_object=0)
     no_route = _events(result, 0, "no route")
     assert len(no_route) == 1 and "lift: held object hits object 3" in no_route[0], no_route
     assert not _events(result, 0, "last-resort")
@@ -242,11 +259,9 @@ def test_closed_loop_takes_a_blocking_neighbour_off_and_puts_it_back() -> None:
     )
     goals = {
         3: initial.object(3).pose,
-        0: Pose.from_arrays((0.025, 0.0, 0.0075), (0.0, 0.0, 0.0, 1.0)),
+        0: _at(0.025, 0.0, 0.0075),
     }
-    episode = _set_up(initial, goals, max_pushes_per_object=0)
-    episode.status[3] = "placed"
-    result = episode._run_set_up()
+    _, result = _run(initial, goals, placed=(3,), max_pushes_per_object=0)
     taken = _events(result, 0, "no route")
     assert taken and "first take 3 off the structure" in taken[0], result.events
     done = [(a.object_id, a.kind) for a in result.actions if a.success]
@@ -269,13 +284,10 @@ def test_without_a_route_to_the_goal_moved_with_its_supports_its_goal_is_used() 
         )
     )
     goals = {
-        0: Pose.from_arrays((0.0, 0.0, 0.015), (0.0, 0.0, 0.0, 1.0)),
-        1: Pose.from_arrays((0.0, 0.0, 0.045), (0.0, 0.0, 0.0, 1.0)),
+        0: _at(0.0, 0.0, 0.015),
+        1: _at(0.0, 0.0, 0.045),
     }
-    episode = _set_up(initial, goals)
-    episode.supports[1] = (0,)
-    episode.status[0] = "placed"
-    result = episode._run_set_up()
+    _, result = _run(initial, goals, placed=(0,), supports={1: (0,)})
     moved = _events(result, 1, "no route moved with its supports")
     assert moved and moved[0].endswith("to its goal"), result.events
     assert [(a.object_id, a.kind, a.success) for a in result.actions] == [(1, "place", True)]
@@ -296,10 +308,8 @@ def test_a_block_taken_off_a_dropped_one_waits_until_that_is_placed() -> None:
             obj(3, "cube", (0.0, 0.0, 0.015)),
         )
     )
-    goals = {0: initial.object(0).pose, 3: Pose.from_arrays((0.1, 0.2, 0.015), (0, 0, 0, 1))}
-    episode = _set_up(initial, goals, max_pushes_per_object=0)
-    episode.status[0] = "placed"
-    result = episode._run_set_up()
+    goals = {0: initial.object(0).pose, 3: _at(0.1, 0.2, 0.015)}
+    _, result = _run(initial, goals, placed=(0,), max_pushes_per_object=0)
     assert _events(result, 3, "first move [0] out of the way"), result.events
     done = [(a.object_id, a.kind) for a in result.actions if a.success]
     assert done == [(0, "clear"), (3, "place"), (0, "correction")], result.actions
@@ -317,13 +327,10 @@ def test_a_block_on_a_narrow_top_standing_off_is_placed_on_it() -> None:
         (obj(0, "tcuboid", (0.0, 0.007, 0.03)), obj(1, "scuboid", (0.0, 0.3, 0.0075)))
     )
     goals = {
-        0: Pose.from_arrays((0.0, 0.0, 0.03), (0.0, 0.0, 0.0, 1.0)),
-        1: Pose.from_arrays((0.0, 0.0, 0.0675), (0.0, 0.0, 0.0, 1.0)),
+        0: _at(0.0, 0.0, 0.03),
+        1: _at(0.0, 0.0, 0.0675),
     }
-    episode = _set_up(initial, goals)
-    episode.supports[1] = (0,)
-    episode.status[0] = "placed"
-    result = episode._run_set_up()
+    episode, result = _run(initial, goals, placed=(0,), supports={1: (0,)})
     assert [(a.object_id, a.kind, a.success) for a in result.actions] == [(1, "place", True)]
     assert result.success, (result.failure, result.events)
     follow = episode.cfg.follow_supports_max_m
