@@ -47,9 +47,13 @@ fi
 if [ "$foreign" = 1 ]; then
   # torch's and numpy's own kernels at their baseline, MKL (torch's BLAS) at AVX2 as on an AMD
   # or older Intel CPU, OpenBLAS (numpy's) at Haswell's kernels where the CPU has AVX2, one
-  # thread: the last bits of sums differ, and long physics episodes take another course.
+  # thread: the last bits of sums differ, and long physics episodes take another course. A
+  # machine that sets OPENBLAS_CORETYPE itself (some do, for processors an older OpenBLAS
+  # misdetects) keeps its own.
   coretype=()
-  if grep -qw avx2 /proc/cpuinfo 2>/dev/null; then coretype=(OPENBLAS_CORETYPE=Haswell); fi
+  if [ -z "${OPENBLAS_CORETYPE:-}" ] && grep -qw avx2 /proc/cpuinfo 2>/dev/null; then
+    coretype=(OPENBLAS_CORETYPE=Haswell)
+  fi
   run_suite foreign-machine env ATEN_CPU_CAPABILITY=default NPY_DISABLE_CPU_FEATURES=X86_V3 \
     MKL_ENABLE_INSTRUCTIONS=AVX2 ${coretype[@]+"${coretype[@]}"} OMP_NUM_THREADS=1 \
     MKL_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 || rc=$?
