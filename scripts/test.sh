@@ -24,6 +24,7 @@ done
 bash scripts/bootstrap.sh
 .venv/bin/ruff check .
 .venv/bin/ruff format --check .
+.venv/bin/lint-imports --no-cache  # the robot side may not import the world side (pyproject.toml)
 
 # One pytest run; $1 names it. Exit 5 (no test collected) is a failure, not a pass.
 run_suite() {

@@ -25,34 +25,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from scl.core.arguments import parse_range, positive_int
 from scl.core.errors import SclError
-
-
-def parse_range(text: str) -> tuple[int, int]:
-    """``"8-10"`` → (8, 10); ``"3"`` → (3, 3). Raises ``argparse.ArgumentTypeError``."""
-    parts = text.split("-")
-    try:
-        values = [int(p) for p in parts]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected A-B with integers, got {text!r}") from None
-    if len(values) == 1:
-        values = values * 2
-    if len(values) != 2:
-        raise argparse.ArgumentTypeError(f"expected A-B, got {text!r}")
-    lo, hi = values
-    if lo < 1 or hi < lo:
-        raise argparse.ArgumentTypeError(f"range {text!r} must satisfy 1 <= A <= B")
-    return lo, hi
-
-
-def positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
 
 
 class _Parser(argparse.ArgumentParser):

@@ -393,7 +393,7 @@ def add_run_parsers(sub) -> None:
             )
         p.set_defaults(func=cmd_plan if name == "plan" else cmd_run)
 
-    from scl.cli import parse_range, positive_int
+    from scl.core.arguments import parse_range, positive_int
 
     e = sub.add_parser("evaluate", help="the paper's metrics of a planner over generated scenes")
     e.add_argument("--planner", choices=PLANNERS, default="scl")

@@ -381,7 +381,7 @@ def evaluate_perception(
 
 def add_evaluate_parser(sub) -> None:
     """Register ``evaluate-perception`` on the ``scl`` sub-command parser."""
-    from scl.cli import positive_int
+    from scl.core.arguments import positive_int
 
     ev = sub.add_parser(
         "evaluate-perception",

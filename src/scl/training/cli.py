@@ -29,7 +29,7 @@ def ensure_cache(data_dir: Path, seed: int, workers: int, progress: bool):
 
 def add_train_parser(sub) -> None:
     """Register ``train`` on the ``scl`` sub-command parser."""
-    from scl.cli import positive_int
+    from scl.core.arguments import positive_int
 
     train = sub.add_parser(
         "train", help="train a perception network (segmenter, classifier) on a dataset"
