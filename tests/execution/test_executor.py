@@ -260,6 +260,30 @@ def test_regrasp_via_the_table_and_the_leg_cap(roll_pair) -> None:
     assert any("max_legs_per_task" in e for e in capped.events)
 
 
+class _NoLooking:
+    """An observer that fails the test when it is asked to look."""
+
+    def expect(self, object_id, pose) -> None:
+        pass
+
+    def observe(self, world):
+        raise AssertionError("the open loop looked")
+
+
+def test_the_open_loop_observes_nothing(roll_pair) -> None:
+    """Even with a re-grasp (the half roll puts the ccuboid down on the table and picks it
+    again) and a lost grip, the open loop never asks its observer: the re-grasp is picked where
+    it was commanded, and the lost object fails."""
+    target, initial = roll_pair
+    plan = ground_truth_plan(target, initial)
+    result = Episode(plan, initial, target, observer=_NoLooking()).run()
+    assert result.success, (result.events, result.actions)
+    assert [a.kind for a in result.actions] == ["regrasp", "place"]
+    lossy = FaultConfig(grip_loss_probability=1.0, seed=0)
+    lost = Episode(plan, initial, target, faults=lossy, observer=_NoLooking()).run()
+    assert lost.faults["grip_losses"] >= 1 and not lost.success
+
+
 def test_closed_loop_corrects_noisy_placements(stack_pair) -> None:
     target, initial = stack_pair
     faults = FaultConfig(placement_noise_position_m=0.006, seed=3)

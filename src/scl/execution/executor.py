@@ -7,9 +7,9 @@ them or when something pushes them; nothing is teleported and no mass is changed
 **Open loop** executes every step once: the route of each object (direct, or via re-grasps on
 the table; :mod:`scl.execution.regrasp`) is planned from the plan's pick pose and what the
 executor believes about the world (the plan's poses, updated with the commanded place poses).
-The only sensing is local: after putting an object down for a re-grasp, its new pose is read
-back before picking it again (``observe_regrasp``), as a robot would look at what it just set
-down.
+It observes nothing: an object put down for a re-grasp is believed where it was commanded and
+picked again from there after ``open_loop_settle_s``; a lost grip fails the object, and its
+belief stays where it was picked.
 
 **Closed loop** re-observes the whole scene after every place (an :class:`Observer`; the
 simulator oracle until perception is plugged in), compares every placed object with its target
@@ -220,7 +220,9 @@ class ExecutorConfig:
     sim_time_base_s: float = 30.0
     """Simulated-time budget of an episode: ``base + per_object × N`` seconds."""
     wall_budget_s: float = 1800.0
-    observe_regrasp: bool = True
+    open_loop_settle_s: float = 0.3
+    """Open loop: how long the arm waits after putting an object down for a re-grasp before it
+    picks it again (it does not look whether it has come to rest)."""
     rest_timeout_s: float = 1.5
     rest_speed_m_s: float = 2e-3
     arm_clearance_m: float = 0.03
@@ -1507,11 +1509,13 @@ class Episode:
                 yield from self._after_failure(i, oid, outcome)
                 return
             self.observer.expect(oid, plan.leg.place_pose)
-            if plan.leg.to_table or self.cfg.closed_loop:
+            if self.cfg.closed_loop:
                 yield from self._wait_rest(i, oid)
                 self.belief[oid] = self.observer.observe(self.world).poses[oid]
-            else:
+            else:  # the open loop observes nothing: believed where it was commanded
                 self.belief[oid] = plan.leg.place_pose
+                if plan.leg.to_table:
+                    yield from wait(arm, self.cfg.open_loop_settle_s)
             if k == len(legs) - 1:
                 break
         if task.kind == "clear":
@@ -1541,7 +1545,7 @@ class Episode:
         return plan if reason is None else reason
 
     def _after_failure(self, i: int, oid: int, outcome: _LegOutcome) -> Generator[None, None, None]:
-        if self.cfg.closed_loop or outcome.lost:
+        if self.cfg.closed_loop:  # the open loop observes nothing
             yield from self._wait_rest(i, None)
             sighting = self.observer.observe(self.world)
             self.belief.update(sighting.poses)
