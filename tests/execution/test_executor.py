@@ -260,6 +260,28 @@ def test_regrasp_via_the_table_and_the_leg_cap(roll_pair) -> None:
     assert any("max_legs_per_task" in e for e in capped.events)
 
 
+def test_an_error_of_the_pick_estimate_reaches_the_placement(stack_pair) -> None:
+    """The plan believes the bottom cube 3 mm further along x than it stands. The cup takes it
+    3 mm off its centre (well inside its 30 mm top), and the in-hand pose estimated from that
+    belief places it 3 mm off its goal, as a real robot would; the simulator's true in-hand
+    pose (the leak before issue 19, kept switchable to measure it) hides the error."""
+    target, initial = stack_pair
+    plan = ground_truth_plan(target, initial)
+    first = plan.steps[0]
+    off = Pose.from_arrays(
+        first.pick_pose.position_array + [0.003, 0.0, 0.0], first.pick_pose.orientation
+    )
+    plan = replace(plan, steps=(replace(first, pick_pose=off), *plan.steps[1:]))
+    estimated = execute_plan(plan, initial, target)
+    simulator = execute_plan(plan, initial, target, ExecutorConfig(in_hand_pose="simulator"))
+    bottom = next(o for o in estimated.objects if o.initial_object == first.initial_object)
+    assert bottom.position_error == pytest.approx(0.003, abs=0.001)
+    bottom = next(o for o in simulator.objects if o.initial_object == first.initial_object)
+    assert bottom.position_error < 0.001
+    with pytest.raises(ExecutionError, match="in_hand_pose"):
+        execute_plan(plan, initial, target, ExecutorConfig(in_hand_pose="oracle"))
+
+
 class _NoLooking:
     """An observer that fails the test when it is asked to look."""
 

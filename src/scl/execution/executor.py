@@ -220,6 +220,12 @@ class ExecutorConfig:
     sim_time_base_s: float = 30.0
     """Simulated-time budget of an episode: ``base + per_object × N`` seconds."""
     wall_budget_s: float = 1800.0
+    in_hand_pose: str = "estimated"
+    """Where the held object sits in the cup, for the release pose: ``"estimated"`` — from the
+    object's believed (estimated) pose and the tool's pose at attach, so that an error of the
+    pick estimate reaches the placement as it would on a real robot; ``"simulator"`` — the held
+    body's true pose read from the simulator (before issue 19; kept only to measure what that
+    leak was worth)."""
     open_loop_settle_s: float = 0.3
     """Open loop: how long the arm waits after putting an object down for a re-grasp before it
     picks it again (it does not look whether it has come to rest)."""
@@ -382,6 +388,10 @@ class Episode:
     def _validate(self) -> None:
         """Bad input → :class:`ExecutionError` before any motion."""
         plan, initial, target = self.plan, self.initial, self.target
+        if self.cfg.in_hand_pose not in ("estimated", "simulator"):
+            raise ExecutionError(
+                f"in_hand_pose must be 'estimated' or 'simulator', got {self.cfg.in_hand_pose!r}"
+            )
         initial_ids = set(initial.ids)
         if not plan.steps:
             raise ExecutionError("plan has no steps")
@@ -1797,8 +1807,11 @@ class Episode:
             yield from self._back_off(i, hover)
             why = activation.reason if not activation.success else "gripped the wrong body"
             return fail(f"suction: {why}")
-        T_tool_com = grip.T_tool_object
-        T_tool_object = T_tool_com.as_matrix() @ self.world.objects[oid].T_com_object
+        if self.cfg.in_hand_pose == "simulator":
+            T_tool_com = grip.T_tool_object  # the held body's true pose (issue 19, leak 1)
+            T_tool_object = T_tool_com.as_matrix() @ self.world.objects[oid].T_com_object
+        else:  # where the robot believes the object was when the cup took it
+            T_tool_object = arm.tool_pose().inverse().as_matrix() @ self.belief[oid].as_matrix()
         self.holding[i] = (oid, T_tool_object)
         self._hold_commit(i)
 
