@@ -269,7 +269,7 @@ def test_an_error_of_the_pick_estimate_reaches_the_placement(stack_pair) -> None
     plan = ground_truth_plan(target, initial)
     first = plan.steps[0]
     off = Pose.from_arrays(
-        first.pick_pose.position_array + [0.003, 0.0, 0.0], first.pick_pose.orientation
+        first.pick_pose.position_array + np.array([0.003, 0.0, 0.0]), first.pick_pose.orientation
     )
     plan = replace(plan, steps=(replace(first, pick_pose=off), *plan.steps[1:]))
     estimated = execute_plan(plan, initial, target)
