@@ -77,3 +77,9 @@ def test_evaluate_reports_the_contract_summary(capsys):
                 "orientation_error_sym", "planning_time_s"):  # fmt: skip
         assert set(s[key]) == {"mean", "std"}
     assert len(s["episodes"]) == 2
+    assert s["split"] == "test"  # the development stream unless --split heldout
+    rc = main(["evaluate", "--planner", "oracle", "--num-scenes", "1", "--objects", "3-4",
+               "--levels", "2", "--seed", "0", "--split", "heldout", "--json"])  # fmt: skip
+    assert rc == 0
+    held_out = json.loads(capsys.readouterr().out)
+    assert held_out["split"] == "heldout"

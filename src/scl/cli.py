@@ -111,7 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--workers", type=positive_int, default=1, help="worker processes")
     gen.add_argument(
         "--split",
-        choices=("train", "val", "test"),
+        choices=("train", "val", "test", "heldout"),
         default="train",
         help="seed stream (streams of one seed never overlap)",
     )

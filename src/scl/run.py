@@ -244,9 +244,12 @@ def evaluate_planner(
     weights: str | Path | None = None,
     progress: bool = True,
     wall_budget_s: float | None = None,
+    split: str = "test",
 ) -> dict:
     """The paper's metrics (CONTRACT.md §5b, §7) of ``planner`` over ``num_scenes`` generated
-    scene pairs: plan (from renders for ``scl``), execute with the simulated robot, score."""
+    scene pairs of the seed stream ``split`` (``test``: development; ``heldout``: the stream
+    reported figures come from): plan (from renders for ``scl``), execute with the simulated
+    robot, score."""
     import sys
 
     from scl.data.seeds import scene_seed
@@ -267,12 +270,12 @@ def evaluate_planner(
         bar = tqdm(total=num_scenes, unit="scene", desc=f"evaluate {planner}", file=sys.stderr)
     with StructureGenerator(GeneratorConfig(objects=objects, levels=levels)) as gen:
         for i in range(num_scenes):
-            target = gen.generate(scene_seed(seed, "test", i)).scene
-            initial = generate_initial_layout(target, scene_seed(seed, "test", i, "layout"))
+            target = gen.generate(scene_seed(seed, split, i)).scene
+            initial = generate_initial_layout(target, scene_seed(seed, split, i, "layout"))
             if planner == "scl":
                 assert models is not None
-                obs_t = render_scene(target, scene_seed(seed, "test", i, "noise-target"))
-                obs_i = render_scene(initial, scene_seed(seed, "test", i, "noise-initial"))
+                obs_t = render_scene(target, scene_seed(seed, split, i, "noise-target"))
+                obs_i = render_scene(initial, scene_seed(seed, split, i, "noise-initial"))
                 t0 = time.perf_counter()
                 outcome = plan_from_observations(obs_t, obs_i, models)
                 plan, _ = name_plan(outcome, target, initial)
@@ -288,7 +291,7 @@ def evaluate_planner(
                 robots=robots,
                 closed_loop=closed_loop,
                 perception=models.perception if models else None,
-                seed=scene_seed(seed, "test", i, "observer"),
+                seed=scene_seed(seed, split, i, "observer"),
                 wall_budget_s=wall_budget_s,
             )
             objs = done.result.objects
@@ -324,6 +327,7 @@ def evaluate_planner(
         "objects": list(objects),
         "levels": list(levels),
         "seed": seed,
+        "split": split,
         "robots": robots,
         "closed_loop": closed_loop,
         "success_rate": float(np.mean([r["success"] for r in rows])),
@@ -351,6 +355,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         weights=args.weights,
         progress=not args.json,
         wall_budget_s=args.wall_budget,
+        split=args.split,
     )
     text = json.dumps(summary, indent=1, allow_nan=False)
     if args.out:
@@ -401,6 +406,13 @@ def add_run_parsers(sub) -> None:
     e.add_argument("--objects", type=parse_range, default=(8, 10), help="A-B objects per scene")
     e.add_argument("--levels", type=parse_range, default=(3, 3), help="A-B levels per scene")
     e.add_argument("--seed", type=int, required=True)
+    e.add_argument(
+        "--split",
+        choices=("test", "heldout"),
+        default="test",
+        help="seed stream: test (development, the default) or heldout (for reported figures; "
+        "never debug on it, docs/held-out.md)",
+    )
     e.add_argument("--robots", type=int, choices=(1, 2), default=1)
     e.add_argument("--closed-loop", action="store_true", help="re-observe with the cameras")
     e.add_argument("--weights", help="folder with the weights (default: shipped)")

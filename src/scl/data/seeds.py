@@ -9,7 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 
-SPLITS: dict[str, int] = {"train": 0, "val": 1, "test": 2}
+SPLITS: dict[str, int] = {"train": 0, "val": 1, "test": 2, "heldout": 3}
+"""The streams. ``test`` is the development stream: the benchmark suites and the scenes the
+code was debugged on. ``heldout`` is never looked at while developing; every reported figure
+comes from it (docs/held-out.md). New splits are appended, so existing seeds never change."""
+HELD_OUT_SPLIT = "heldout"
 PURPOSES: dict[str, int] = {
     "structure": 0,
     "layout": 1,
