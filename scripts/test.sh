@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Bootstrap .venv/, lint (ruff), then run the whole test suite (pytest, 2 workers) twice: as
+# Bootstrap .venv/, lint (ruff, lint-imports), then run the whole test suite (pytest, 2 workers) twice: as
 # this machine's CPU runs it, then under the foreign-machine settings (torch's and numpy's
 # baseline kernels, one thread), as another CPU would — what CI runs (see docs/testing.md).
 #
@@ -20,6 +20,10 @@ for arg in "$@"; do
     *) args+=("$arg") ;;
   esac
 done
+if [ "$standard" = 0 ] && [ "$foreign" = 0 ]; then
+  echo "error: --standard-only and --foreign-only leave no run" >&2
+  exit 2
+fi
 
 bash scripts/bootstrap.sh
 .venv/bin/ruff check .
