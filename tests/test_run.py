@@ -64,6 +64,24 @@ def test_bad_inputs_are_one_line_errors(scene_files, tmp_path, capsys):
     assert not (tmp_path / "p").exists() and not (tmp_path / "r.json").exists()
 
 
+def test_a_scene_with_nothing_detected_is_a_one_line_error(scene_files, tmp_path, capsys):
+    """An empty table (what real cameras give too): the learned planner says that it detected
+    nothing and writes no plan, instead of crashing on an empty feature array."""
+    from scl.core.scene import SceneSpec
+
+    root, _, _ = scene_files
+    write_scene(SceneSpec(()), tmp_path / "empty.json")
+    for target, initial in (("empty.json", None), (None, "empty.json")):
+        t = tmp_path / target if target else root / "target.json"
+        i = tmp_path / initial if initial else root / "initial.json"
+        out = tmp_path / "p.json"
+        assert main(["plan", "--target", str(t), "--initial", str(i), "--out", str(out)]) == 1
+        err = capsys.readouterr().err.strip()
+        scene = "target" if target else "initial"
+        assert err.count("\n") == 0 and f"{scene} scene: no object detected" in err, err
+        assert not out.exists()
+
+
 def test_evaluate_reports_the_contract_summary(capsys):
     rc = main(["evaluate", "--planner", "oracle", "--num-scenes", "2", "--objects", "3-4",
                "--levels", "2", "--seed", "0", "--json"])  # fmt: skip

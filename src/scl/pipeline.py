@@ -89,6 +89,17 @@ def plan_from_observations(
     t0 = time.perf_counter()
     targets = _perceive(target_observation, models.perception, config)
     initials = _perceive(initial_observation, models.perception, config)
+    for name, found, obs in (
+        ("target", targets, target_observation),
+        ("initial", initials, initial_observation),
+    ):
+        if not found:  # an empty table, or cameras that saw nothing: no plan to make
+            valid = sum(int((f.depth_m > 0).sum()) for f in obs.frames)
+            total = sum(f.depth_m.size for f in obs.frames)
+            raise PerceptionError(
+                f"{name} scene: no object detected ({valid} of {total} depth pixels valid); "
+                "nothing to plan"
+            )
     t1 = time.perf_counter()
     matching = match_objects(
         [PosedObject(d.class_index, d.pose) for d in targets],
