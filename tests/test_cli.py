@@ -68,3 +68,22 @@ def test_demo_runs_the_whole_pipeline(tmp_path):
     plan = read_plan(out / "plan.json")
     assert plan.planner == "scl" and plan.timing_s["perception"] > 0
     assert "completion" in result.stdout
+
+
+def test_a_negative_seed_is_refused_up_front(tmp_path, capsys):
+    """numpy's seed sequences take no negative seed: every command with ``--seed`` says so in
+    one line before doing anything, and leaves nothing behind."""
+    out = tmp_path / "out"
+    for args in (
+        ["generate", "--num-scenes", "1", "--seed", "-1", "--out", str(out)],
+        ["plan", "--target", str(tmp_path / "t.json"), "--seed", "-1", "--out", str(out)],
+        ["evaluate", "--planner", "oracle", "--num-scenes", "1", "--seed", "-1"],
+        ["demo", "--seed", "-1", "--out", str(out)],
+        ["render", "--scene", str(tmp_path / "s.json"), "--seed", "-1", "--out", str(out)],
+    ):
+        with pytest.raises(SystemExit) as exit_:
+            main(args)
+        assert exit_.value.code == 2
+        err = capsys.readouterr().err.strip()
+        assert err.endswith("argument --seed: must be >= 0, got -1") and "\n" not in err, err
+        assert not out.exists()

@@ -25,7 +25,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from scl.core.arguments import parse_range, positive_int
+from scl.core.arguments import base_seed, parse_range, positive_int
 from scl.core.errors import SclError
 
 
@@ -104,7 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     gen = sub.add_parser("generate", help="generate a dataset of stable multi-level structures")
     gen.add_argument("--num-scenes", type=positive_int, required=True)
-    gen.add_argument("--seed", type=int, required=True)
+    gen.add_argument("--seed", type=base_seed, required=True)
     gen.add_argument("--out", required=True, help="dataset folder (created; resumable)")
     gen.add_argument("--objects", type=parse_range, default=(8, 10), help="A-B objects per scene")
     gen.add_argument("--levels", type=parse_range, default=(3, 3), help="A-B levels per scene")
@@ -149,14 +149,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="rig centre (m); default: the scene's staging centre if it has one, else 0 0",
     )
     render.add_argument("--noise", action="store_true", help="apply the default depth noise")
-    render.add_argument("--seed", type=int, default=0, help="noise seed")
+    render.add_argument("--seed", type=base_seed, default=0, help="noise seed")
     render.add_argument("--depth-format", choices=("png", "npy"), default="png")
     render.add_argument("--overwrite", action="store_true", help="replace camera_* folders")
     render.set_defaults(func=_cmd_render)
 
     demo = sub.add_parser("demo", help="generate a scene and run the pipeline; write a report")
     demo.add_argument("--out", default="scl-demo", help="report folder")
-    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--seed", type=base_seed, default=0)
     demo.add_argument("--weights", help="folder with segmenter/classifier/dependency weights")
     demo.add_argument(
         "--open-loop", action="store_true", help="no re-observation and correction after places"

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from scl.core.arguments import base_seed, parse_range, positive_int
 from scl.core.capture import read_capture
 from scl.core.errors import SclError
 from scl.core.observation import Observation
@@ -385,7 +386,7 @@ def add_run_parsers(sub) -> None:
         p.add_argument("--initial", help="initial scene file or capture folder (default: a "
                        "layout generated from the target's objects)")  # fmt: skip
         p.add_argument("--planner", choices=PLANNERS, default="scl")
-        p.add_argument("--seed", type=int, default=0, help="initial layout and sensor noise")
+        p.add_argument("--seed", type=base_seed, default=0, help="initial layout and sensor noise")
         p.add_argument("--weights", help="folder with the weights (default: shipped)")
         p.add_argument("--out", required=True, help=f"{'plan' if name == 'plan' else 'result'}"
                        ".json to write")  # fmt: skip
@@ -398,14 +399,12 @@ def add_run_parsers(sub) -> None:
             )
         p.set_defaults(func=cmd_plan if name == "plan" else cmd_run)
 
-    from scl.core.arguments import parse_range, positive_int
-
     e = sub.add_parser("evaluate", help="the paper's metrics of a planner over generated scenes")
     e.add_argument("--planner", choices=PLANNERS, default="scl")
     e.add_argument("--num-scenes", type=positive_int, required=True)
     e.add_argument("--objects", type=parse_range, default=(8, 10), help="A-B objects per scene")
     e.add_argument("--levels", type=parse_range, default=(3, 3), help="A-B levels per scene")
-    e.add_argument("--seed", type=int, required=True)
+    e.add_argument("--seed", type=base_seed, required=True)
     e.add_argument(
         "--split",
         choices=("test", "heldout"),

@@ -29,7 +29,7 @@ def ensure_cache(data_dir: Path, seed: int, workers: int, progress: bool):
 
 def add_train_parser(sub) -> None:
     """Register ``train`` on the ``scl`` sub-command parser."""
-    from scl.core.arguments import positive_int
+    from scl.core.arguments import base_seed, positive_int
 
     train = sub.add_parser(
         "train", help="train a perception network (segmenter, classifier) on a dataset"
@@ -45,7 +45,7 @@ def add_train_parser(sub) -> None:
     train.add_argument("--lr", type=float, default=1e-3)
     train.add_argument("--num-points", type=positive_int, default=None)
     train.add_argument("--eval-every", type=positive_int, default=250)
-    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--seed", type=base_seed, default=0)
     train.add_argument("--noise-seed", type=int, default=0, help="sensor-noise stream of caches")
     train.add_argument("--device", default="cpu")
     train.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads")
