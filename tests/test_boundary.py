@@ -11,7 +11,6 @@ import os
 import shutil
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -46,23 +45,7 @@ def test_a_new_import_of_the_world_side_breaks_the_contract(tmp_path) -> None:
     )
     planner = source / "scl" / "planning" / "planner.py"
     planner.write_text(planner.read_text() + "\nimport scl.sim.world  # a deliberate leak\n")
-    config = tmp_path / "contract.toml"
-    contract = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]
-    lines = ["[tool.importlinter]", f'root_package = "{contract["root_package"]}"', ""]
-    for c in contract["contracts"]:
-        lines.append("[[tool.importlinter.contracts]]")
-        for key, value in c.items():
-            lines.append(f"{key} = {_toml(value)}")
-    config.write_text("\n".join(lines) + "\n")
-    result = _lint_imports(config, source)
+    result = _lint_imports(ROOT / "pyproject.toml", source)  # the contract, on the copy
     assert result.returncode != 0, result.stdout
     assert "0 kept, 1 broken" in result.stdout
     assert "scl.planning.planner -> scl.sim.world" in result.stdout
-
-
-def _toml(value) -> str:
-    if isinstance(value, list):
-        return "[" + ", ".join(_toml(v) for v in value) + "]"
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    return '"' + str(value).replace('"', '\\"') + '"'
