@@ -93,13 +93,10 @@ def run_episode(job: tuple[str, int, int]) -> dict:
     """One benchmark episode → a JSON-able record."""
     suite, seed, index = job
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    from scl.execution.executor import (
-        ExecutorConfig,
-        FaultConfig,
-        execute_plan,
-        ideal_two_arm_ratio,
-    )
+    from scl.execution.executor import ExecutorConfig, FaultConfig, ideal_two_arm_ratio
     from scl.execution.gt_plan import ground_truth_plan
+    from scl.sim.episode import execute_plan
+    from scl.sim.oracle import OracleObserver
 
     spec = SUITES[suite]
     record: dict = {"suite": suite, "index": index, "seed": seed}
@@ -122,8 +119,14 @@ def run_episode(job: tuple[str, int, int]) -> dict:
             record["two_arm_wait_events"] = sum("waited" in e for e in two.events)
             return record
         cpu0 = time.process_time()
+        observer = OracleObserver() if spec["closed"] else None  # the robot layer's ceiling
         result = execute_plan(
-            plan, initial, target, ExecutorConfig(closed_loop=spec["closed"]), faults=faults
+            plan,
+            initial,
+            target,
+            ExecutorConfig(closed_loop=spec["closed"]),
+            faults=faults,
+            observer=observer,
         )
         record.update(result.summary())
         record["cpu_time_s"] = round(time.process_time() - cpu0, 3)

@@ -11,8 +11,9 @@
    folder: ``index.html``, camera montages, the built structure, the scene, plan and result
    files and ``metrics.json``.
 
-The ground truth is used only in step 5 and to name detections after the scene files' ids
-(:func:`scl.pipeline.name_plan`); the robot acts on the estimates.
+The ground truth is used only in step 5, after the episode: the report names detections after
+the scene files' objects to score perception and the graph (:func:`name_detections`); the
+plan and the robot keep perception's own ids and act on the estimates.
 """
 
 from __future__ import annotations
@@ -28,7 +29,8 @@ import numpy as np
 from scl.core.scene import SceneSpec, write_scene
 from scl.data.seeds import scene_seed
 from scl.execution.result import write_result
-from scl.pipeline import MethodModels, name_plan, plan_from_observations
+from scl.perception.association import Detection, KnownObject, associate
+from scl.pipeline import MethodModels, MethodOutcome, plan_from_observations
 from scl.planning.plan import write_plan
 from scl.run import build
 from scl.scenes.generator import GeneratorConfig, StructureGenerator
@@ -49,23 +51,30 @@ def _edge_scores(predicted: set[tuple[int, int]], true: set[tuple[int, int]]) ->
     }
 
 
-def _perception_scores(outcome, target: SceneSpec, initial: SceneSpec, plan) -> dict[str, Any]:
-    naming = plan.extra["naming"]
+def name_detections(objects, scene: SceneSpec) -> dict[int, int]:
+    """Scorer: detection index → the scene file's object it lies on (same class, nearest,
+    one-to-one). For the report only; the plan never changes."""
+    return associate(
+        [Detection(k, d.class_index, d.pose) for k, d in enumerate(objects)],
+        [KnownObject(o.id, o.class_index, o.pose) for o in scene.objects],
+    )
+
+
+def _perception_scores(
+    outcome: MethodOutcome, target: SceneSpec, initial: SceneSpec, t_name: dict[int, int]
+) -> dict[str, Any]:
+    i_name = name_detections(outcome.initial_objects, initial)
     cls_t = {o.id: o.class_index for o in target.objects}
     cls_i = {o.id: o.class_index for o in initial.objects}
     return {
         "target_detections": len(outcome.target_objects),
         "initial_detections": len(outcome.initial_objects),
-        "target_objects_named": f"{len(naming['target'])}/{len(target.objects)}",
-        "initial_objects_named": f"{len(naming['initial'])}/{len(initial.objects)}",
+        "target_objects_named": f"{len(t_name)}/{len(target.objects)}",
+        "initial_objects_named": f"{len(i_name)}/{len(initial.objects)}",
         "classes_right": sum(
-            outcome.target_objects[int(k)].class_index == cls_t[v]
-            for k, v in naming["target"].items()
+            outcome.target_objects[k].class_index == cls_t[v] for k, v in t_name.items()
         )
-        + sum(
-            outcome.initial_objects[int(k)].class_index == cls_i[v]
-            for k, v in naming["initial"].items()
-        ),
+        + sum(outcome.initial_objects[k].class_index == cls_i[v] for k, v in i_name.items()),
     }
 
 
@@ -118,7 +127,11 @@ def run_demo(
     write_scene(initial, out / "initial.json")
 
     outcome = plan_from_observations(observations["target"], observations["initial"], models)
-    plan, left_out = name_plan(outcome, target, initial)
+    plan = outcome.plan
+    left_out = [
+        f"target detection {k}: no initial detection of its class; not planned"
+        for k in plan.extra.get("unmatched_targets", [])
+    ]
     write_plan(plan, out / "plan.json")
     t_plan = time.perf_counter()
 
@@ -128,7 +141,7 @@ def run_demo(
     result = done.result
     write_result(result, plan, out / "result.json")
     t_exec = time.perf_counter()
-    achieved = {o.target_object: o.achieved_pose for o in result.objects}
+    achieved = {o.target_object: o.achieved_pose for o in result.objects}  # scene ids (scorer)
     built = target.with_poses(achieved) if achieved else target
     built = SceneSpec(tuple(o for o in built.objects if o.id in achieved), (), built.meta)
     if built.objects:
@@ -136,13 +149,17 @@ def run_demo(
         images["built"] = "built.png"
 
     n = len(target.objects)
+    t_name = name_detections(outcome.target_objects, target)
     metrics: dict[str, Any] = {
         "objects": n,
         "levels": 1 + max(target.meta["levels"]),
         "dependencies": len(target.dependencies),
         "bridges": len(target.meta["bridges"]),
-        **_perception_scores(outcome, target, initial, plan),
-        **_edge_scores(set(plan.dependencies), set(target.dependencies)),
+        **_perception_scores(outcome, target, initial, t_name),
+        **_edge_scores(
+            {(t_name[a], t_name[b]) for a, b in plan.dependencies if a in t_name and b in t_name},
+            set(target.dependencies),
+        ),
         "plan_levels": plan.num_levels,
         "plan_steps": len(plan.steps),
         "cycle_repaired": bool(plan.extra["graph"].get("repaired", False)),
@@ -187,7 +204,7 @@ def _write_html(
     pred_deps = ", ".join(f"{a}→{b}" for a, b in plan.dependencies) or "none"
     steps = "".join(
         f"<tr><td>{s.step}</td><td>{s.level}</td><td>{s.target_object}</td>"
-        f"<td>{s.initial_object}</td><td>{html.escape(target.object(s.target_object).shape)}</td>"
+        f"<td>{s.initial_object}</td><td>{html.escape(str(s.shape))}</td>"
         "</tr>"
         for s in plan.steps
     )
@@ -203,7 +220,7 @@ padding-right:1em}}</style></head><body>
 <h1>scl demo</h1>
 <table>{rows}</table>
 <p>Ground-truth dependencies (a rests on b): {html.escape(true_deps)}</p>
-<p>Predicted from the images: {html.escape(pred_deps)}</p>
+<p>Predicted from the images (perception's ids): {html.escape(pred_deps)}</p>
 <ul>{notes_html}</ul>
 <h2>Plan</h2><table><tr><th>step</th><th>level k</th><th>target</th><th>initial</th>
 <th>class</th></tr>{steps}</table>

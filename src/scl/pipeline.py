@@ -3,10 +3,10 @@ graph → plan.
 
 :func:`plan_from_observations` perceives the target and the initial scene from RGB-D only,
 pairs initial with target objects (per-class Hungarian assignment, minimal rotation), predicts
-the dependency graph of the target objects and writes the plan, in detection indices. When the
-scenes came as files (``scl demo``, ``scl run --target T.json``), :func:`name_plan` renames the
-detections after the file objects they lie on (CONTRACT.md §5) — the poses in the plan stay the
-estimates.
+the dependency graph of the target objects and writes the plan in perception's own ids (the
+detection indices, CONTRACT.md §5), with every step's perceived class. Nothing here reads a
+scene file: when the scenes came as files, the scorer matches the built blocks to them after
+the episode (:func:`scl.sim.episode.score`).
 """
 
 from __future__ import annotations
@@ -19,9 +19,8 @@ from pathlib import Path
 import torch
 
 from scl.core.observation import Observation
-from scl.core.scene import SceneSpec
+from scl.core.scene import SHAPE_NAMES
 from scl.models.io import shipped_weights_dir
-from scl.perception.association import Detection, KnownObject, associate
 from scl.perception.correspondence import (
     Matching,
     PosedObject,
@@ -36,7 +35,7 @@ from scl.perception.pipeline import (
     perceive_detailed,
 )
 from scl.planning.features import detection_centroids
-from scl.planning.plan import Plan, PlanStep
+from scl.planning.plan import Plan, obstacle_entries
 from scl.planning.planner import DependencyPredictor, plan_from_graph
 
 DEPENDENCY_FILE = "dependency.safetensors"
@@ -117,7 +116,15 @@ def plan_from_observations(
         matching.initial_for_target(),
         planner="scl",
         skip_unmatched=True,
+        shapes={k: SHAPE_NAMES[d.class_index] for k, d in enumerate(targets)},
     )
+    moved = {s.initial_object for s in plan.steps}
+    seen = {
+        k: (SHAPE_NAMES[d.class_index], resting_pose(d.class_index, d.pose))
+        for k, d in enumerate(initials)
+        if k not in moved
+    }
+    plan = replace(plan, extra={**plan.extra, "obstacles": obstacle_entries(seen)})
     t4 = time.perf_counter()
     timing = {
         "perception": t1 - t0,
@@ -127,51 +134,3 @@ def plan_from_observations(
     }
     plan = replace(plan, timing_s=timing)
     return MethodOutcome(plan, targets, initials, matching, timing)
-
-
-def _known(scene: SceneSpec) -> list[KnownObject]:
-    return [KnownObject(o.id, o.class_index, o.pose) for o in scene.objects]
-
-
-def _detections(objects: list[DetectedObject]) -> list[Detection]:
-    return [Detection(k, d.class_index, d.pose) for k, d in enumerate(objects)]
-
-
-def name_plan(
-    outcome: MethodOutcome, target: SceneSpec, initial: SceneSpec
-) -> tuple[Plan, list[str]]:
-    """The plan in the scene files' ids, and a note for every step left out because one of its
-    detections matches no file object of its class (a false or misclassified detection)."""
-    t_name = associate(_detections(outcome.target_objects), _known(target))
-    i_name = associate(_detections(outcome.initial_objects), _known(initial))
-    notes: list[str] = []
-    steps: list[PlanStep] = []
-    for s in outcome.plan.steps:
-        if s.target_object not in t_name or s.initial_object not in i_name:
-            notes.append(
-                f"step {s.step} left out: target detection {s.target_object} / initial "
-                f"detection {s.initial_object} matches no object of its class in the scene files"
-            )
-            continue
-        steps.append(
-            replace(
-                s,
-                step=len(steps),
-                target_object=t_name[s.target_object],
-                initial_object=i_name[s.initial_object],
-            )
-        )
-    named = {s.target_object for s in steps}
-    deps = tuple(
-        (t_name[a], t_name[b])
-        for a, b in outcome.plan.dependencies
-        if a in t_name and b in t_name and t_name[a] in named and t_name[b] in named
-    )
-    extra = dict(outcome.plan.extra)
-    extra["naming"] = {
-        "target": {str(k): v for k, v in sorted(t_name.items())},
-        "initial": {str(k): v for k, v in sorted(i_name.items())},
-        "left_out": notes,
-    }
-    plan = Plan(outcome.plan.planner, tuple(steps), deps, dict(outcome.plan.timing_s), extra)
-    return plan, notes

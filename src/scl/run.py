@@ -18,6 +18,7 @@ import json
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -26,6 +27,10 @@ from scl.core.capture import read_capture
 from scl.core.errors import SclError
 from scl.core.observation import Observation
 from scl.core.scene import SceneSpec, read_scene
+
+if TYPE_CHECKING:
+    from scl.execution.result import EpisodeResult
+    from scl.planning.plan import Plan
 
 PLANNERS = ("scl", "oracle")
 
@@ -82,7 +87,7 @@ def make_plan(
 ):
     """``(plan, target scene or None, initial scene or None, notes)`` for the command line."""
     from scl.execution.gt_plan import ground_truth_plan
-    from scl.pipeline import MethodModels, name_plan, plan_from_observations
+    from scl.pipeline import MethodModels, plan_from_observations
     from scl.scenes.initial import generate_initial_layout
 
     if planner not in PLANNERS:
@@ -103,37 +108,35 @@ def make_plan(
     models = MethodModels.load(weights)
     assert target.observation is not None and initial.observation is not None
     outcome = plan_from_observations(target.observation, initial.observation, models)
-    if target.scene is not None and initial.scene is not None:
-        plan, notes = name_plan(outcome, target.scene, initial.scene)
-        return plan, target.scene, initial.scene, notes
-    return outcome.plan, target.scene, initial.scene, []
+    notes = [
+        f"target detection {k}: no initial detection of its class; not planned"
+        for k in outcome.plan.extra.get("unmatched_targets", [])
+    ]
+    return outcome.plan, target.scene, initial.scene, notes
 
 
 @dataclass(frozen=True)
 class BuildOutcome:
     """One execution, scored over *every* target object (planned or not)."""
 
-    result: object
-    """The executor's :class:`~scl.execution.result.EpisodeResult` (planned objects only)."""
-    in_place: int
-    num_targets: int
+    result: EpisodeResult
     observations: int
 
     @property
     def completion(self) -> float:
-        return self.in_place / max(1, self.num_targets)
+        return self.result.completion
 
     @property
     def success(self) -> bool:
-        return self.in_place == self.num_targets
+        return self.result.success
 
     @property
     def steps_per_object(self) -> float:
-        return len(self.result.actions) / max(1, self.num_targets)
+        return self.result.steps_per_object
 
 
 def build(
-    plan,
+    plan: Plan,
     target: SceneSpec,
     initial: SceneSpec,
     *,
@@ -143,33 +146,34 @@ def build(
     seed: int = 0,
     wall_budget_s: float | None = None,
 ) -> BuildOutcome:
-    """Execute ``plan`` (in the scene files' ids) with the simulated robot. Closed loop
-    re-observes through ``perception`` (:class:`~scl.perception.pipeline.PerceptionModels`;
-    the cameras, not the simulator). Target objects the plan left out count as not in place."""
-    from scl.execution.executor import ExecutorConfig, execute_plan
+    """Execute ``plan`` (perception's ids, or the oracle's) with the simulated robot on the
+    blocks of ``initial``, then score every target object. Closed loop re-observes through
+    ``perception`` (:class:`~scl.perception.pipeline.PerceptionModels`) from the cell's cameras
+    (the project's sensor noise, seeded by ``seed``)."""
+    from scl.execution.executor import ExecutorConfig
+    from scl.sim.camera import DepthNoise
+    from scl.sim.episode import execute_plan
 
-    planned = {s.target_object for s in plan.steps}
-    # Scored against the true poses of the planned objects; the executor's order constraints
-    # are the plan's own dependencies (the true ones stay out of its decisions).
-    evaluated = SceneSpec(
-        tuple(o for o in target.objects if o.id in planned), tuple(plan.dependencies), target.meta
-    )
     observer = None
     if closed_loop:
         from scl.execution.perception_observer import PerceptionObserver
 
         if perception is None:
             raise RunInputError("closed-loop execution needs the perception models")
-        observer = PerceptionObserver.for_plan(
-            plan, initial, perception, np.random.default_rng([seed, 8])
-        )
+        observer = PerceptionObserver.for_plan(plan, perception)
     config = ExecutorConfig(arms=robots, closed_loop=closed_loop)
     if wall_budget_s is not None:
         config = replace(config, wall_budget_s=wall_budget_s)
-    result = execute_plan(plan, initial, evaluated, config, observer=observer)
-    in_place = sum(o.in_place for o in result.objects)
-    calls = observer.calls if observer is not None else 0
-    return BuildOutcome(result, in_place, len(target.objects), calls)
+    result = execute_plan(
+        plan,
+        initial,
+        target,
+        config,
+        observer=observer,
+        camera_noise=DepthNoise.default(),
+        camera_seed=seed,
+    )
+    return BuildOutcome(result, observer.calls if observer is not None else 0)
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
@@ -256,7 +260,7 @@ def evaluate_planner(
     from scl.data.seeds import scene_seed
     from scl.execution.gt_plan import ground_truth_plan
     from scl.execution.result import mean_std
-    from scl.pipeline import MethodModels, name_plan, plan_from_observations
+    from scl.pipeline import MethodModels, plan_from_observations
     from scl.scenes.generator import GeneratorConfig, StructureGenerator
     from scl.scenes.initial import generate_initial_layout
 
@@ -278,8 +282,7 @@ def evaluate_planner(
                 obs_t = render_scene(target, scene_seed(seed, split, i, "noise-target"))
                 obs_i = render_scene(initial, scene_seed(seed, split, i, "noise-initial"))
                 t0 = time.perf_counter()
-                outcome = plan_from_observations(obs_t, obs_i, models)
-                plan, _ = name_plan(outcome, target, initial)
+                plan = plan_from_observations(obs_t, obs_i, models).plan
                 planning_s = time.perf_counter() - t0
             else:
                 t0 = time.perf_counter()

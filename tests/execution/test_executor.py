@@ -11,15 +11,15 @@ import pytest
 
 from scl.core.geometry import Pose
 from scl.execution.executor import (
-    Episode,
     ExecutionError,
     ExecutorConfig,
     FaultConfig,
-    execute_plan,
     ideal_two_arm_ratio,
 )
 from scl.execution.gt_plan import ground_truth_plan
 from scl.execution.result import write_result
+from scl.sim.episode import execute_plan, sim_episode
+from scl.sim.oracle import OracleObserver
 
 
 def test_open_loop_builds_a_two_level_stack(stack_pair, tmp_path) -> None:
@@ -84,12 +84,13 @@ def _generated_open_scene(index: int, objects: tuple[int, int] = (8, 10)):
 
 def _place_first(plan, initial, target) -> dict[int, tuple[int, ...]]:
     """The executor's extra order (object → objects to place before it), found at setup."""
-    episode = Episode(plan, initial, target)
+    episode = sim_episode(plan, initial)
     episode._setup()
     try:
         return dict(episode.place_first)
     finally:
         episode._close()
+        episode.cell.close()
 
 
 @REPLAY
@@ -154,7 +155,7 @@ def _faults_suite_episode(index: int, **config):
     faults = FaultConfig.issue_setting(index)
     plan = ground_truth_plan(target, initial)
     cfg = ExecutorConfig(closed_loop=True, **config)
-    return execute_plan(plan, initial, target, cfg, faults=faults)
+    return execute_plan(plan, initial, target, cfg, faults=faults, observer=OracleObserver())
 
 
 @REPLAY
@@ -180,7 +181,7 @@ def test_the_closed_loop_places_an_object_as_its_observed_supports_stand(stack_p
     target, initial = stack_pair
     plan = ground_truth_plan(target, initial)
     cfg = ExecutorConfig(closed_loop=True)
-    episode = Episode(plan, initial, target, cfg)
+    episode = sim_episode(plan, initial, cfg, observer=OracleObserver())
     episode._setup()
     try:
         bottom, top = plan.steps[0].initial_object, plan.steps[1].initial_object
@@ -207,7 +208,8 @@ def test_the_closed_loop_places_an_object_as_its_observed_supports_stand(stack_p
         episode.cfg = ExecutorConfig(closed_loop=False)
         assert np.allclose(shifted((0.003, 0.0)), (0.0, 0.0))
     finally:
-        episode.world.close()
+        episode._close()
+        episode.cell.close()
 
 
 def test_closed_loop_looks_once_more_when_all_work_is_done(stack_pair) -> None:
@@ -220,17 +222,20 @@ def test_closed_loop_looks_once_more_when_all_work_is_done(stack_pair) -> None:
 
     target, initial = stack_pair
     plan = ground_truth_plan(target, initial)
-    episode = Episode(plan, initial, target, ExecutorConfig(closed_loop=True))
+    cfg = ExecutorConfig(closed_loop=True)
+    episode = sim_episode(plan, initial, cfg, observer=OracleObserver())
+    world = episode.cell.world
     episode._setup()
     try:
         episode._schedule({0: episode._arm_program(0)})
         assert all(st == "placed" for st in episode.status.values())
         top = plan.steps[-1].initial_object
-        body = episode.world.objects[top].body_id
-        p.resetBasePositionAndOrientation(
-            body, (0.12, 0.0, 0.0155), (0, 0, 0, 1), physicsClientId=episode.world.client_id
-        )
-        episode.world.wake(top)
+        with world.truth("test: knock the top block off"):
+            body = world.objects[top].body_id
+            p.resetBasePositionAndOrientation(
+                body, (0.12, 0.0, 0.0155), (0, 0, 0, 1), physicsClientId=world.client_id
+            )
+            world.wake(top)
         actions = len(episode.actions)
         assert episode._looked_since_work  # the run above ended with its last look ...
         episode._schedule({0: episode._arm_program(0)})
@@ -238,12 +243,13 @@ def test_closed_loop_looks_once_more_when_all_work_is_done(stack_pair) -> None:
         episode._looked_since_work = False  # as after any task: the next idle moment looks
         episode._schedule({0: episode._arm_program(0)})
         assert [a.kind for a in episode.actions[actions:]] == ["correction"]
-        dp, _, ds, _ = object_errors(
-            episode.shapes[top], episode.world.poses()[top], episode.goal[top]
-        )
+        with world.truth("test: score"):
+            now = world.pose(top)
+        dp, _, ds, _ = object_errors(episode.shapes[top], now, episode.goal[top])
         assert dp < 0.01 and ds < 0.03
     finally:
         episode._close()
+        episode.cell.close()
 
 
 def test_regrasp_via_the_table_and_the_leg_cap(roll_pair) -> None:
@@ -288,7 +294,9 @@ class _NoLooking:
     def expect(self, object_id, pose) -> None:
         pass
 
-    def observe(self, world):
+    calls = 0
+
+    def observe(self, cell):
         raise AssertionError("the open loop looked")
 
 
@@ -298,11 +306,11 @@ def test_the_open_loop_observes_nothing(roll_pair) -> None:
     it was commanded, and the lost object fails."""
     target, initial = roll_pair
     plan = ground_truth_plan(target, initial)
-    result = Episode(plan, initial, target, observer=_NoLooking()).run()
+    result = execute_plan(plan, initial, target, observer=_NoLooking())
     assert result.success, (result.events, result.actions)
     assert [a.kind for a in result.actions] == ["regrasp", "place"]
     lossy = FaultConfig(grip_loss_probability=1.0, seed=0)
-    lost = Episode(plan, initial, target, faults=lossy, observer=_NoLooking()).run()
+    lost = execute_plan(plan, initial, target, faults=lossy, observer=_NoLooking())
     assert lost.faults["grip_losses"] >= 1 and not lost.success
 
 
@@ -316,6 +324,7 @@ def test_closed_loop_corrects_noisy_placements(stack_pair) -> None:
         target,
         ExecutorConfig(closed_loop=True),
         faults=faults,
+        observer=OracleObserver(),
     )
     assert not open_loop.success  # 6 mm noise puts at least one cube out of place
     assert closed.success, closed.events
@@ -332,6 +341,7 @@ def test_closed_loop_recovers_from_a_lost_grip(stack_pair) -> None:
         target,
         ExecutorConfig(closed_loop=True, max_corrections_per_object=6),
         faults=faults,
+        observer=OracleObserver(),
     )
     assert result.faults["grip_losses"] >= 1
     assert result.success, result.events
@@ -427,9 +437,9 @@ def test_bad_plans_are_rejected_before_motion(stack_pair) -> None:
     target, initial = stack_pair
     plan = ground_truth_plan(target, initial)
     first = plan.steps[0]
-    unknown = replace(plan, steps=(replace(first, initial_object=42), *plan.steps[1:]))
-    with pytest.raises(ExecutionError, match="not in the initial scene"):
-        execute_plan(unknown, initial, target)
+    shapeless = replace(plan, steps=(replace(first, shape=None), *plan.steps[1:]))
+    with pytest.raises(ExecutionError, match="no shape"):
+        execute_plan(shapeless, initial, target)
     below = Pose.from_arrays([0.0, 0.0, -0.01], first.place_pose.orientation)
     under = replace(plan, steps=(replace(first, place_pose=below), *plan.steps[1:]))
     with pytest.raises(ExecutionError, match="under the table"):
@@ -439,6 +449,6 @@ def test_bad_plans_are_rejected_before_motion(stack_pair) -> None:
     with pytest.raises(ExecutionError, match="out of reach"):
         execute_plan(unreachable, initial, target)
     swapped = tuple(replace(s, step=k, level=0) for k, s in enumerate(reversed(plan.steps)))
-    out_of_order = replace(plan, steps=swapped, dependencies=())
+    out_of_order = replace(plan, steps=swapped)  # against the plan's own dependencies
     with pytest.raises(ExecutionError, match="dependency order"):
         execute_plan(out_of_order, initial, target)

@@ -2,11 +2,12 @@
 
 Every test here sets up the state it is about — a block already off its goal, one that no
 route reaches with the usual margins, one under an overhang, one wedged where it must be cleared
-— as a hand-made scene (the blocks that are not in the plan are fixed obstacles the robot
-knows), so that the recovery under test is the first thing the episode does. What is asserted
-is the decision the executor takes there and the outcome of the short episode after it; both
-follow from the geometry with millimetres to spare (each set-up says by how much), not from the
-exact course of a long chaotic simulation, so they hold on any CPU.
+— as a hand-made scene (the blocks that are not in the plan are obstacles the plan lists, as
+perception would have seen them), so that the recovery under test is the first thing the
+episode does. What is asserted is the decision the executor takes there and the outcome of the
+short episode after it; both follow from the geometry with millimetres to spare (each set-up
+says by how much), not from the exact course of a long chaotic simulation, so they hold on any
+CPU.
 """
 
 from __future__ import annotations
@@ -20,7 +21,9 @@ from scl.core.geometry import Pose, quat_from_axis_angle, quat_multiply, yaw_qua
 from scl.core.scene import SceneSpec
 from scl.execution.executor import Episode, ExecutorConfig
 from scl.execution.result import IN_PLACE_POSITION_M
-from scl.planning.plan import Plan, PlanStep
+from scl.planning.plan import Plan, PlanStep, obstacle_entries
+from scl.sim.episode import run_set_up, sim_episode
+from scl.sim.oracle import OracleObserver
 
 ALONG_X = tuple(float(v) for v in quat_from_axis_angle([0.0, 1.0, 0.0], math.pi / 2))
 """A lying block: its long z axis along world x (a cuboid 30 mm high, a tcuboid 30 mm high and
@@ -35,12 +38,13 @@ def _set_up(initial: SceneSpec, goals: dict[int, Pose], **config) -> Episode:
     """A closed-loop episode of ``initial`` whose plan moves the objects of ``goals`` (in that
     order, picked where they stand) and nothing else, set up and not yet run."""
     steps = tuple(
-        PlanStep(k, 0, oid, oid, initial.object(oid).pose, goal)
+        PlanStep(k, 0, oid, oid, initial.object(oid).pose, goal, shape=initial.object(oid).shape)
         for k, (oid, goal) in enumerate(goals.items())
     )
-    episode = Episode(
-        Plan("test", steps), initial, None, ExecutorConfig(closed_loop=True, **config)
-    )
+    seen = {o.id: (o.shape, o.pose) for o in initial.objects if o.id not in goals}
+    plan = Plan("test", steps, extra={"obstacles": obstacle_entries(seen)})
+    config = ExecutorConfig(closed_loop=True, **config)
+    episode = sim_episode(plan, initial, config, observer=OracleObserver())
     episode._setup()
     return episode
 
@@ -59,7 +63,7 @@ def _run(
     episode.supports.update(supports or {})
     for oid in placed:
         episode.status[oid] = "placed"
-    return episode, episode._run_set_up()
+    return episode, run_set_up(episode)
 
 
 def _at(x: float, y: float, z: float) -> Pose:
@@ -90,7 +94,7 @@ def test_a_block_in_place_whose_correction_has_no_route_is_left_as_it_is() -> No
     episode.status[0] = "placed"
     episode._verify()
     assert (episode.status[0], episode.kind[0]) == ("todo", "correction")
-    result = episode._run_set_up()
+    result = run_set_up(episode)
     assert _events(result, 0, "no route")
     assert _events(result, 0, "in place, left as it is"), result.events
     assert not [a for a in result.actions if a.kind != "push"]
@@ -108,15 +112,18 @@ def test_a_block_in_place_whose_correction_has_no_route_is_left_as_it_is() -> No
         episode.belief[0] = initial.object(0).pose
         episode._defer(0, "no route: (test)")
         assert episode.status[0] == "placed" and 0 in episode.left_as_is
-        body = episode.world.objects[0].body_id  # drifted off, as the next look sees
-        p.resetBasePositionAndOrientation(
-            body, far.position, far.orientation, physicsClientId=episode.world.client_id
-        )
+        world = episode.cell.world
+        with world.truth("test: the block drifts off, as the next look sees"):
+            body = world.objects[0].body_id
+            p.resetBasePositionAndOrientation(
+                body, far.position, far.orientation, physicsClientId=world.client_id
+            )
         episode._verify()
         assert (episode.status[0], episode.kind[0]) == ("todo", "correction")
         assert 0 not in episode.left_as_is
     finally:
         episode._close()
+        episode.cell.close()
 
 
 def _walled_in_tcuboid(gap_m: float) -> SceneSpec:

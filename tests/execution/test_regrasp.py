@@ -8,10 +8,12 @@ import numpy as np
 import pytest
 
 from scl.core.geometry import Pose
-from scl.execution.executor import Episode, ExecutorConfig
+from scl.execution.executor import ExecutorConfig
 from scl.execution.gt_plan import ground_truth_plan
 from scl.execution.legs import LegConfig, lift_waypoints
 from scl.execution.regrasp import Route, RouteFinder
+from scl.sim.episode import sim_episode
+from scl.sim.oracle import OracleObserver
 
 from .test_executor import _generated_open_scene
 
@@ -70,7 +72,7 @@ def test_a_block_under_an_overhang_has_a_route_only_with_sliding_lifts() -> None
     target, initial = _generated_open_scene(148)
     plan = ground_truth_plan(target, initial)
     cfg = ExecutorConfig(closed_loop=True)
-    episode = Episode(plan, initial, target, cfg)
+    episode = sim_episode(plan, initial, cfg, observer=OracleObserver())
     episode._setup()
     try:
         episode.belief.update(SCENE_148_LEFT)
@@ -106,4 +108,5 @@ def test_a_block_under_an_overhang_has_a_route_only_with_sliding_lifts() -> None
         assert slide is not None and np.linalg.norm(slide) == pytest.approx(0.03)
         assert all(leg.lift_slide_m is None for leg in routes[1].legs[1:])
     finally:
-        episode.world.close()
+        episode._close()
+        episode.cell.close()

@@ -20,6 +20,7 @@ from scl.execution.executor import HANDED_OVER, Episode, ExecutorConfig
 from scl.execution.legs import upright
 from scl.execution.motion import joint_trajectory
 from scl.planning.plan import Plan, PlanStep
+from scl.sim.episode import sim_episode
 
 CUP_DOWN = (1.0, 0.0, 0.0, 0.0)
 ARM_0_CUP_M = (0.1, 0.0, 0.05)
@@ -32,10 +33,10 @@ def blocked_episode():
     the way of its move home (module docstring)."""
     initial = SceneSpec((obj(0, "cube", (-0.1, 0.3, 0.015)), obj(1, "cube", (0.1, 0.3, 0.015))))
     steps = tuple(
-        PlanStep(k, 0, oid, oid, initial.object(oid).pose, initial.object(oid).pose)
-        for k, oid in enumerate(initial.ids)
+        PlanStep(k, 0, oid, oid, o.pose, o.pose, shape=o.shape)
+        for k, (oid, o) in enumerate((o.id, o) for o in initial.objects)
     )
-    episode = Episode(Plan("test", steps), initial, None, ExecutorConfig(arms=2))
+    episode = sim_episode(Plan("test", steps), initial, ExecutorConfig(arms=2))
     episode._setup()
     for oid in initial.ids:
         episode.status[oid] = "placed"
@@ -48,6 +49,7 @@ def blocked_episode():
         episode._hold_commit(i)
     yield episode
     episode._close()
+    episode.cell.close()
 
 
 def _home(episode: Episode):

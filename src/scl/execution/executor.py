@@ -1,8 +1,12 @@
 """Execute a plan with one or two simulated UR5e arms: open loop, closed loop, with faults.
 
-Real physics throughout: the initial scene is spawned in a :class:`~scl.sim.world.World`, the
-arms move only through their joint motors (240 Hz), objects move only when the suction cup holds
-them or when something pushes them; nothing is teleported and no mass is changed.
+The robot side of an episode. It knows the plan (perception's ids, classes and estimated
+poses) and what its work cell's sensors tell it (:mod:`scl.execution.hardware`: cameras, joint
+encoders, the vacuum's seal sensor, contact at the cup, the clock); it never reads the
+simulator's bodies, poses or speeds, nor a scene file. The world side builds the cell and
+scores the episode afterwards (:func:`scl.sim.episode.execute_plan`). Real physics throughout:
+the arms move only through their joint motors (240 Hz), objects move only when the suction cup
+holds them or when something pushes them; nothing is teleported and no mass is changed.
 
 **Open loop** executes every step once: the route of each object (direct, or via re-grasps on
 the table; :mod:`scl.execution.regrasp`) is planned from the plan's pick pose and what the
@@ -11,8 +15,8 @@ It observes nothing: an object put down for a re-grasp is believed where it was 
 picked again from there after ``open_loop_settle_s``; a lost grip fails the object, and its
 belief stays where it was picked.
 
-**Closed loop** re-observes the whole scene after every place (an :class:`Observer`; the
-simulator oracle until perception is plugged in), compares every placed object with its target
+**Closed loop** re-observes the whole scene after every place (an :class:`Observer`: the
+cameras and perception, or an oracle ablation), compares every placed object with its target
 (the contract's thresholds scaled by ``correction_fraction``), and corrects: objects resting on
 an object to fix are moved off to the table first, the object is re-picked from where it is and
 re-placed, the others are put back. A lost grip or a failed pick is re-planned from the observed
@@ -42,7 +46,7 @@ import pybullet as p
 
 from scl.core.errors import SclError
 from scl.core.geometry import Pose, quat_multiply, yaw_quat
-from scl.core.scene import SceneSpec
+from scl.execution.hardware import Cell
 from scl.execution.legs import (
     Heights,
     LegConfig,
@@ -63,28 +67,27 @@ from scl.execution.motion import (
     linear_trajectory,
     wait,
 )
-from scl.execution.observer import Observer, OracleObserver
+from scl.execution.observer import Observer, Sighting
 from scl.execution.order import descent_blockers, place_first, release_blockers
 from scl.execution.parking import cup_down_pose, forward_of, parked_q
 from scl.execution.planning_scene import Held, Margins, PlanningScene
 from scl.execution.push import PushConfig, PushPlan, plan_pushes
 from scl.execution.regrasp import RouteFinder, SearchConfig
+from scl.execution.rest import RestProbe, RestProbeConfig
 from scl.execution.result import (
     IN_PLACE_ORIENTATION,
     IN_PLACE_POSITION_M,
     ActionRecord,
     EpisodeResult,
-    evaluate_objects,
     object_errors,
 )
 from scl.objects.catalog import get_class
-from scl.planning.plan import Plan
+from scl.planning.plan import Plan, PlanFormatError, plan_obstacles
 from scl.scenes.initial import table_orientations
 from scl.scenes.placement import rested_pose
 from scl.sim.robot.arm import HOME_Q_RAD, MotionConfig, UR5eArm
-from scl.sim.robot.suction import SuctionConfig, SuctionGripper
+from scl.sim.robot.suction import SuctionConfig
 from scl.sim.robot.ur5e_model import ANGLED_SUCTION_TOOL, SuctionToolSpec, UR5eSpec
-from scl.sim.world import World
 
 ONE_ARM_BASES = (Pose((-0.5, 0.0, 0.0), tuple(float(v) for v in yaw_quat(math.pi))),)
 """The release's base position, facing +x (the build area)."""
@@ -230,7 +233,12 @@ class ExecutorConfig:
     """Open loop: how long the arm waits after putting an object down for a re-grasp before it
     picks it again (it does not look whether it has come to rest)."""
     rest_timeout_s: float = 1.5
+    """Closed loop: the longest wait for the cameras to see the scene still before a look."""
+    rest_probe: RestProbeConfig = field(default_factory=RestProbeConfig)
+    """Closed loop: the cameras' motion check (:mod:`scl.execution.rest`)."""
     rest_speed_m_s: float = 2e-3
+    """The scorer's settle threshold after the episode (world side; the robot never reads a
+    speed)."""
     arm_clearance_m: float = 0.03
     arm_escape_clearance_m: float = 0.005
     mutual_wait_s: float = 3.0
@@ -290,15 +298,8 @@ class ExecutorConfig:
     PyBullet's solver from creeping the built structure past the in-place thresholds while the
     robot works on; sleeping freezes what nothing touches; rolling resistance (wood on wood, at
     the contacts of cylinders and roofs) stops a cylinder on its side from rolling away by
-    itself or for metres once it toppled."""
-
-    def world(self) -> World:
-        """A world with this configuration's physics options."""
-        return World(
-            sleeping=self.sleeping,
-            friction_anchors=self.friction_anchors,
-            rolling_resistance_m=self.rolling_resistance_m,
-        )
+    itself or for metres once it toppled. The world side reads them when it builds the cell
+    (:func:`scl.sim.episode.execute_plan`)."""
 
     def bases(self) -> tuple[Pose, ...]:
         if self.base_poses is not None:
@@ -362,133 +363,129 @@ def _lowest_z(shape: str, pose: Pose) -> float:
     return float(np.min(pose.transform_points(get_class(shape).mesh.vertices)[:, 2]))
 
 
+def validate_plan(plan: Plan, config: ExecutorConfig) -> None:
+    """Bad input → :class:`ExecutionError` before any motion: no steps, a step without a class,
+    a place under the table or out of every arm's reach, steps out of the plan's own
+    dependency order, or an unknown ``in_hand_pose``."""
+    if config.in_hand_pose not in ("estimated", "simulator"):
+        raise ExecutionError(
+            f"in_hand_pose must be 'estimated' or 'simulator', got {config.in_hand_pose!r}"
+        )
+    if not plan.steps:
+        raise ExecutionError("plan has no steps")
+    for s in plan.steps:
+        if s.shape is None:
+            raise ExecutionError(
+                f"plan step {s.step}: no shape (the class of object {s.initial_object}); the "
+                "robot needs it to grasp and place"
+            )
+        low = _lowest_z(s.shape, s.place_pose)
+        if low < -1e-3:
+            raise ExecutionError(
+                f"plan step {s.step}: place pose puts object {s.target_object} "
+                f"{-1000 * low:.1f} mm under the table"
+            )
+    try:
+        plan_obstacles(plan)
+    except PlanFormatError as exc:
+        raise ExecutionError(str(exc)) from None
+    order = {s.target_object: s.step for s in plan.steps}
+    for a, b in plan.dependencies:
+        if a in order and b in order and order[a] < order[b]:
+            raise ExecutionError(
+                f"plan out of dependency order: object {a} (step {order[a]}) rests on "
+                f"object {b} (step {order[b]})"
+            )
+    _check_reach(plan, config)
+
+
+def _check_reach(plan: Plan, config: ExecutorConfig) -> None:
+    """Every place position must be reachable with the cup pointing down by some arm."""
+    spec = UR5eSpec(tool=config.tool)
+    client = p.connect(p.DIRECT)
+    try:
+        arms = [UR5eArm(client, base, spec=spec) for base in config.bases()]
+        for s in plan.steps:
+            assert s.shape is not None
+            top = object_top_z(s.shape, s.place_pose)
+            position = [s.place_pose.position[0], s.place_pose.position[1], top]
+            ok = False
+            for arm in arms:
+                for k in range(8):
+                    tool = Pose.from_arrays(
+                        position,
+                        quat_multiply(yaw_quat(k * math.pi / 4), [1.0, 0.0, 0.0, 0.0]),
+                    )
+                    if arm.solve_ik(tool, HOME_Q_RAD) is not None:
+                        ok = True
+                        break
+                if ok:
+                    break
+            if not ok:
+                raise ExecutionError(
+                    f"plan step {s.step}: place pose of object {s.target_object} at "
+                    f"({position[0]:.3f}, {position[1]:.3f}, {position[2]:.3f}) m is out of "
+                    "reach"
+                )
+    finally:
+        p.disconnect(physicsClientId=client)
+
+
+def start_configurations(plan: Plan, config: ExecutorConfig) -> list[np.ndarray]:
+    """Where each arm starts (its joints, rad): one arm at :func:`ready_q`, two arms parked
+    out of the way of every pick and place of the plan."""
+    spec = UR5eSpec(tool=config.tool)
+    work_xy = [s.pick_pose.position[:2] for s in plan.steps]
+    work_xy += [s.place_pose.position[:2] for s in plan.steps]
+    return [
+        ready_q(base, spec) if config.arms == 1 else parked_q(base, spec, work_xy)
+        for base in config.bases()
+    ]
+
+
 class Episode:
-    """One execution of one plan in a fresh world (see the module docstring)."""
+    """One execution of one plan in a work cell (see the module docstring).
+
+    Args:
+        plan: What to do, in perception's ids, with every step's class (``shape``).
+        cell: The sensors and actuators (:class:`~scl.execution.hardware.Cell`), its arms at
+            :func:`start_configurations`.
+        config: How to execute.
+        faults: Faults the cell injects (recovery tests).
+        observer: Where the closed loop looks (required for ``closed_loop``).
+    """
 
     def __init__(
         self,
         plan: Plan,
-        initial: SceneSpec,
-        target: SceneSpec | None = None,
+        cell: Cell,
         config: ExecutorConfig | None = None,
         faults: FaultConfig | None = None,
         observer: Observer | None = None,
     ) -> None:
         self.plan = plan
-        self.initial = initial
-        self.target = target
+        self.cell = cell
         self.cfg = config if config is not None else ExecutorConfig()
         self.faults = faults if faults is not None else FaultConfig()
-        self.observer = observer if observer is not None else OracleObserver()
+        self.observer = observer
         self.rng = np.random.default_rng(self.faults.seed)
-        self._validate()
-
-    # ================================================================== validation
-
-    def _validate(self) -> None:
-        """Bad input → :class:`ExecutionError` before any motion."""
-        plan, initial, target = self.plan, self.initial, self.target
-        if self.cfg.in_hand_pose not in ("estimated", "simulator"):
+        validate_plan(plan, self.cfg)
+        if self.cfg.closed_loop and observer is None:
+            raise ExecutionError("closed-loop execution needs an observer (where to look)")
+        if len(cell.arms) != self.cfg.arms:
             raise ExecutionError(
-                f"in_hand_pose must be 'estimated' or 'simulator', got {self.cfg.in_hand_pose!r}"
+                f"{self.cfg.arms} arm(s) configured, the cell has {len(cell.arms)}"
             )
-        initial_ids = set(initial.ids)
-        if not plan.steps:
-            raise ExecutionError("plan has no steps")
-        for s in plan.steps:
-            if s.initial_object not in initial_ids:
-                raise ExecutionError(
-                    f"plan step {s.step}: initial object {s.initial_object} is not in the "
-                    "initial scene"
-                )
-            if target is not None:
-                if s.target_object not in set(target.ids):
-                    raise ExecutionError(
-                        f"plan step {s.step}: target object {s.target_object} is not in the "
-                        "target scene"
-                    )
-                a, b = initial.object(s.initial_object).shape, target.object(s.target_object).shape
-                if a != b:
-                    raise ExecutionError(
-                        f"plan step {s.step}: initial object {s.initial_object} is a {a}, target "
-                        f"object {s.target_object} a {b}"
-                    )
-            shape = initial.object(s.initial_object).shape
-            low = _lowest_z(shape, s.place_pose)
-            if low < -1e-3:
-                raise ExecutionError(
-                    f"plan step {s.step}: place pose puts object {s.target_object} "
-                    f"{-1000 * low:.1f} mm under the table"
-                )
-        if target is not None:
-            order = {s.target_object: s.step for s in plan.steps}
-            for a, b in target.dependencies:
-                if a in order and b in order and order[a] < order[b]:
-                    raise ExecutionError(
-                        f"plan out of dependency order: object {a} (step {order[a]}) rests on "
-                        f"object {b} (step {order[b]})"
-                    )
-        self._check_reach()
-
-    def _check_reach(self) -> None:
-        """Every place position must be reachable with the cup pointing down by some arm."""
-        spec = UR5eSpec(tool=self.cfg.tool)
-        client = p.connect(p.DIRECT)
-        try:
-            arms = [UR5eArm(client, base, spec=spec) for base in self.cfg.bases()]
-            for s in self.plan.steps:
-                top = object_top_z(self.initial.object(s.initial_object).shape, s.place_pose)
-                position = [s.place_pose.position[0], s.place_pose.position[1], top]
-                ok = False
-                for arm in arms:
-                    for k in range(8):
-                        tool = Pose.from_arrays(
-                            position,
-                            quat_multiply(yaw_quat(k * math.pi / 4), [1.0, 0.0, 0.0, 0.0]),
-                        )
-                        if arm.solve_ik(tool, HOME_Q_RAD) is not None:
-                            ok = True
-                            break
-                    if ok:
-                        break
-                if not ok:
-                    raise ExecutionError(
-                        f"plan step {s.step}: place pose of object {s.target_object} at "
-                        f"({position[0]:.3f}, {position[1]:.3f}, {position[2]:.3f}) m is out of "
-                        "reach"
-                    )
-        finally:
-            p.disconnect(physicsClientId=client)
 
     # ================================================================== set-up
 
     def _setup(self) -> None:
         cfg = self.cfg
-        self.world = cfg.world()
-        self.world.spawn_scene(self.initial)
         spec = UR5eSpec(tool=cfg.tool)
-        self.arms: list[UR5eArm] = []
-        self.grippers: list[SuctionGripper] = []
-        self.ready_qs: list[np.ndarray] = []
-        work_xy = [o.pose.position[:2] for o in self.initial.objects]
-        work_xy += [s.place_pose.position[:2] for s in self.plan.steps]
-        for base in cfg.bases():
-            self.ready_qs.append(
-                ready_q(base, spec) if cfg.arms == 1 else parked_q(base, spec, work_xy)
-            )
-            arm = UR5eArm(
-                self.world.client_id,
-                base,
-                spec=spec,
-                initial_q_rad=self.ready_qs[-1],
-                motion=cfg.motion,
-            )
-            self.arms.append(arm)
-            self.grippers.append(
-                SuctionGripper(
-                    self.world.client_id, arm, cfg.suction, ignore_body_ids=(self.world.table_id,)
-                )
-            )
+        self.arms: list[UR5eArm] = list(self.cell.arms)
+        self.vacuums = list(self.cell.vacuums)
+        self.ready_qs: list[np.ndarray] = [arm.joint_positions() for arm in self.arms]
+        """Where each arm started (its encoders at set-up): where it goes back to rest."""
         self.scene = PlanningScene(spec, cfg.bases())
         for i, arm in enumerate(self.arms):
             self.scene.set_arm(i, arm.joint_positions())
@@ -503,22 +500,24 @@ class Episode:
             RouteFinder(arm, i, self.scene, cfg.leg, last_search, spots[i], last)
             for i, arm in enumerate(self.arms)
         ]
-        self.shapes = {o.id: o.shape for o in self.initial.objects}
+        self.shapes: dict[int, str] = {s.initial_object: str(s.shape) for s in self.plan.steps}
         self.correspondence = {s.target_object: s.initial_object for s in self.plan.steps}
         self.goal = {s.initial_object: s.place_pose for s in self.plan.steps}
         self.step_of = {s.initial_object: s for s in self.plan.steps}
         t2i = self.correspondence
         supports: dict[int, list[int]] = {s.initial_object: [] for s in self.plan.steps}
-        deps = list(self.plan.dependencies)
-        if self.target is not None:
-            deps = sorted(set(deps) | set(self.target.dependencies))
-        for a, b in deps:
+        for a, b in self.plan.dependencies:
             if a in t2i and b in t2i:
                 supports[t2i[a]].append(t2i[b])
         self.supports = {k: tuple(v) for k, v in supports.items()}
         self.belief: dict[int, Pose] = {s.initial_object: s.pick_pose for s in self.plan.steps}
-        for o in self.initial.objects:
-            self.belief.setdefault(o.id, o.pose)
+        """Where the robot believes each block is: a planned one at its estimated pick pose,
+        then where it was put, then where the cameras saw it; a block perception saw and the
+        plan does not move (an obstacle) where perception saw it. A block perception missed
+        is not in it."""
+        for oid, (shape, pose) in plan_obstacles(self.plan).items():
+            self.shapes[oid] = shape
+            self.belief[oid] = pose
         self.status: dict[int, str] = {oid: "todo" for oid in self.goal}
         self.kind: dict[int, str] = {oid: "place" for oid in self.goal}
         self.retries: dict[int, int] = {oid: 0 for oid in self.goal}
@@ -564,9 +563,8 @@ class Episode:
             "noisy_placements": 0,
             "unintended_contacts": 0,
         }
-        self._touches: set = set()
-        self._body_to_object = self.world.body_to_object()
         self.tick = 0
+        self._rest_probe = RestProbe(cfg.rest_probe)
         n = len(self.goal)
         self.sim_budget_ticks = int((cfg.sim_time_per_object_s * n + cfg.sim_time_base_s) * 240)
         self.max_actions = math.ceil(cfg.max_actions_per_object * n) + 4
@@ -576,7 +574,6 @@ class Episode:
             for i, arm in enumerate(self.arms)
         }
         self._drop_at: dict[int, int] = {}
-        self._nudge: tuple[int, np.ndarray, int] | None = None
         places = max(1, n - 1)
         self._nudge_after = sorted(
             int(self.rng.integers(1, places + 1)) for _ in range(self.faults.nudges)
@@ -610,35 +607,22 @@ class Episode:
         return out
 
     def _close(self) -> None:
-        for arm in getattr(self, "arms", []):
-            arm.close()
+        """Close the robot's own planning scene (the cell is its owner's to close)."""
         if hasattr(self, "scene"):
             self.scene.close()
-        if hasattr(self, "world"):
-            self.world.close()
 
     # ================================================================== clock
 
     def _step(self) -> None:
-        """Advance the world one step (faults applied, budgets enforced)."""
-        if self._nudge is not None:
-            body, force, left = self._nudge
-            com = p.getBasePositionAndOrientation(body, physicsClientId=self.world.client_id)[0]
-            p.applyExternalForce(
-                body, -1, force.tolist(), com, p.WORLD_FRAME, physicsClientId=self.world.client_id
-            )
-            self._nudge = (body, force, left - 1) if left > 1 else None
+        """Let one control period pass (injected grip losses applied, budgets enforced)."""
         for i, tick in list(self._drop_at.items()):
             if self.tick >= tick:
                 del self._drop_at[i]
-                if self.grippers[i].holding():
-                    self.grippers[i].drop()
+                if self.cell.drop_grip(i):
                     self.fault_counts["grip_losses"] += 1
                     self.events.append(f"t={self.tick / 240:.2f}s arm {i}: vacuum lost (injected)")
-        self.world.step(1)
+        self.cell.step()
         self.tick += 1
-        if self.tick % 4 == 0:
-            self._watch_contacts()
         if self.tick >= self.sim_budget_ticks:
             raise _BudgetExceededError(
                 f"simulated-time budget of {self.sim_budget_ticks / 240:.0f} s used up"
@@ -647,45 +631,6 @@ class Episode:
             raise _BudgetExceededError(
                 f"wall-time budget of {self.cfg.wall_budget_s:.0f} s used up"
             )
-
-    def _watch_contacts(self) -> None:
-        """Record unintended touches: an arm (tool included) against an object it is not
-        gripping or about to grip."""
-        cid = self.world.client_id
-        for i, arm in enumerate(self.arms):
-            allowed = {self.world.objects[o].body_id for o in (self.active[i],) if o is not None}
-            for c in p.getContactPoints(bodyA=arm.body_id, physicsClientId=cid):
-                body = c[2]
-                if body == self.world.table_id or body in allowed:
-                    continue
-                oid = self._body_to_object.get(body)
-                if oid is None:
-                    continue
-                key = (i, oid, self.active[i], "arm")
-                if key not in self._touches:
-                    self._touches.add(key)
-                    self.fault_counts["unintended_contacts"] += 1
-                    self.events.append(
-                        f"t={self._now_s():.2f}s arm {i} (link {c[3]}) touched object {oid} "
-                        f"while working on {self.active[i]}"
-                    )
-            held = self.holding[i]
-            if held is None:
-                continue
-            supports = set(self.supports.get(held[0], ()))
-            for c in p.getContactPoints(
-                bodyA=self.world.objects[held[0]].body_id, physicsClientId=cid
-            ):
-                oid = self._body_to_object.get(c[2])
-                if oid is None or oid in supports:
-                    continue
-                key = (i, oid, held[0], "held")
-                if key not in self._touches:
-                    self._touches.add(key)
-                    self.fault_counts["unintended_contacts"] += 1
-                    self.events.append(
-                        f"t={self._now_s():.2f}s held object {held[0]} touched object {oid}"
-                    )
 
     def _schedule(self, programs: dict[int, Generator]) -> None:
         while programs:
@@ -700,14 +645,15 @@ class Episode:
     # ================================================================== run
 
     def run(self) -> EpisodeResult:
-        """Set the episode up, execute it and score it."""
+        """Set the episode up and execute it. The result has no per-object scores: only the
+        world side knows where the blocks ended up (:func:`scl.sim.episode.score`)."""
         self._setup()
         return self._run_set_up()
 
     def _run_set_up(self) -> EpisodeResult:
-        """Execute and score an episode already set up (:meth:`_setup`): tests change its
-        state in between to build the situation they test (a block already off, wedged or
-        without a route)."""
+        """Execute an episode already set up (:meth:`_setup`): tests change its state in
+        between to build the situation they test (a block already off, wedged or without a
+        route)."""
         failure = None
         try:
             programs = {i: self._arm_program(i) for i in range(len(self.arms))}
@@ -726,51 +672,23 @@ class Episode:
                     failure = f"{len(left)} object(s) not placed: " + ", ".join(
                         f"{oid} ({self.status[oid]})" for oid in left[:4]
                     )
-            for g in self.grippers:
-                g.release()
-            self._settle(2.0)
-            return self._result(failure)
+            for i in range(len(self.arms)):
+                self.cell.release(i)
+            return EpisodeResult(
+                planner=self.plan.planner,
+                num_objects=len(self.goal),
+                objects=[],
+                actions=self.actions,
+                sim_time_s=self._makespan_s(),
+                wall_time_s=time.perf_counter() - self.wall_start,
+                arms=len(self.arms),
+                closed_loop=self.cfg.closed_loop,
+                failure=failure,
+                events=self.events,
+                faults=dict(self.fault_counts),
+            )
         finally:
             self._close()
-
-    def _settle(self, seconds: float) -> None:
-        for _ in range(int(seconds * 240 / 12)):
-            for _ in range(12):
-                self.world.step(1)
-                self.tick += 1
-            speeds = self.world.speeds().values()
-            if all(
-                v < self.cfg.rest_speed_m_s and w < 10 * self.cfg.rest_speed_m_s for v, w in speeds
-            ):
-                return
-
-    def _result(self, failure: str | None) -> EpisodeResult:
-        achieved = self.world.poses()
-        if self.target is not None:
-            objects = evaluate_objects(self.target, self.correspondence, achieved)
-        else:
-            pseudo = SceneSpec(
-                tuple(
-                    replace(
-                        self.initial.object(s.initial_object), id=s.target_object, pose=s.place_pose
-                    )
-                    for s in self.plan.steps
-                )
-            )
-            objects = evaluate_objects(pseudo, self.correspondence, achieved)
-        return EpisodeResult(
-            planner=self.plan.planner,
-            num_objects=len(objects),
-            objects=objects,
-            actions=self.actions,
-            sim_time_s=self._makespan_s(),
-            wall_time_s=time.perf_counter() - self.wall_start,
-            arms=len(self.arms),
-            closed_loop=self.cfg.closed_loop,
-            failure=failure,
-            events=self.events,
-            faults=dict(self.fault_counts),
-        )
 
     def _makespan_s(self) -> float:
         ends = [a.end_s for a in self.actions]
@@ -1266,7 +1184,7 @@ class Episode:
             ActionRecord(i, oid, "push", reason == "pushed", reason, start, self._now_s())
         )
         yield from self._wait_rest(i, None)
-        self.belief.update(self.observer.observe(self.world).poses)
+        self.belief.update(self._look().poses)
         base_xy = arm.base_pose.position_array[:2]
         now_m = float(np.linalg.norm(self.belief[oid].position_array[:2] - base_xy))
         self.events.append(
@@ -1518,10 +1436,11 @@ class Episode:
             if not outcome.placed:
                 yield from self._after_failure(i, oid, outcome)
                 return
-            self.observer.expect(oid, plan.leg.place_pose)
+            if self.observer is not None:
+                self.observer.expect(oid, plan.leg.place_pose)
             if self.cfg.closed_loop:
                 yield from self._wait_rest(i, oid)
-                self.belief[oid] = self.observer.observe(self.world).poses[oid]
+                self.belief[oid] = self._look().poses[oid]
             else:  # the open loop observes nothing: believed where it was commanded
                 self.belief[oid] = plan.leg.place_pose
                 if plan.leg.to_table:
@@ -1557,34 +1476,39 @@ class Episode:
     def _after_failure(self, i: int, oid: int, outcome: _LegOutcome) -> Generator[None, None, None]:
         if self.cfg.closed_loop:  # the open loop observes nothing
             yield from self._wait_rest(i, None)
-            sighting = self.observer.observe(self.world)
+            sighting = self._look()
             self.belief.update(sighting.poses)
         self._give_up_or_retry(oid, outcome.reason)
         if self.cfg.closed_loop:
             self._verify()
 
     def _wait_rest(self, i: int, oid: int | None) -> Generator[None, None, None]:
-        cid = self.world.client_id
+        """Wait (at most ``rest_timeout_s``) until the cameras see nothing move where the robot
+        is about to look: around ``oid``'s believed pose, or over the build and re-grasp areas
+        (:class:`RestProbe`)."""
+        probe = self._rest_probe
+        if oid is not None:
+            centers = [tuple(float(v) for v in self.belief[oid].position_array[:2])]
+        else:
+            centers = list(self.cfg.rest_probe.centers_xy)
+        probe.start(centers)
+        every = max(1, round(self.cfg.rest_probe.every_s * 240))
+        ticks = [0]
 
         def at_rest() -> bool:
-            ids = [oid] if oid is not None else list(self.world.objects)
-            for o in ids:
-                body = self.world.objects[o].body_id
-                if self._held_by_any(o):
-                    continue
-                v, w = p.getBaseVelocity(body, physicsClientId=cid)
-                if (
-                    np.linalg.norm(v) > self.cfg.rest_speed_m_s
-                    or np.linalg.norm(w) > 10 * self.cfg.rest_speed_m_s
-                ):
-                    return False
-            return True
+            ticks[0] += 1
+            return ticks[0] % every == 0 and probe.still(self.cell)
 
         yield from wait(self.arms[i], self.cfg.rest_timeout_s, at_rest)
 
+    def _look(self) -> Sighting:
+        """Closed loop: what the observer sees now."""
+        assert self.observer is not None  # checked at construction for the closed loop
+        return self.observer.observe(self.cell)
+
     def _verify(self) -> None:
         """Closed loop: observe everything, queue corrections of placed objects that are off."""
-        sighting = self.observer.observe(self.world)
+        sighting = self._look()
         self.belief.update(sighting.poses)
         frac = self.cfg.correction_fraction
         busy = {o for o in self.active.values() if o is not None}
@@ -1616,13 +1540,15 @@ class Episode:
         if not placed:
             return
         oid = placed[int(self.rng.integers(len(placed)))]
-        self.world.wake(oid)
-        body = self.world.objects[oid].body_id
-        mass = p.getDynamicsInfo(body, -1, physicsClientId=self.world.client_id)[0]
         angle = float(self.rng.uniform(0, 2 * math.pi))
-        steps = max(1, round(self.faults.nudge_duration_s * 240))
-        force = mass * self.faults.nudge_speed_m_s / self.faults.nudge_duration_s
-        self._nudge = (body, np.array([math.cos(angle), math.sin(angle), 0.0]) * force, steps)
+        pushed = self.cell.nudge_near(
+            self.belief[oid].position_array,
+            np.array([math.cos(angle), math.sin(angle)]),
+            self.faults.nudge_speed_m_s,
+            self.faults.nudge_duration_s,
+        )
+        if pushed is None:
+            return
         self.fault_counts["nudges"] += 1
         self.events.append(f"t={self._now_s():.2f}s nudged object {oid} (injected)")
 
@@ -1741,10 +1667,9 @@ class Episode:
         return out
 
     def _execute_leg(self, i: int, plan: LegPlan) -> Generator[None, None, _LegOutcome]:
-        arm, grip, cfg = self.arms[i], self.grippers[i], self.cfg.leg
+        arm, grip, cfg = self.arms[i], self.vacuums[i], self.cfg.leg
         leg = plan.leg
         oid = leg.object_id
-        body = self.world.objects[oid].body_id
         hover = plan.hover_pick_z_m
         hover_place = plan.hover_place_z_m
 
@@ -1753,7 +1678,7 @@ class Episode:
 
         def dropped(stage: str, out: MotionOutcome) -> _LegOutcome:
             """A held motion that failed or lost the grip: let go, and say which."""
-            grip.release()
+            self.cell.release(i)
             why = "grip lost" if out.success else out.reason
             return fail(f"{stage}: {why}", picked=True, lost=True)
 
@@ -1800,16 +1725,13 @@ class Episode:
         if not touched:
             yield from self._back_off(i, hover)
             return fail("approach: no contact")
-        activation = grip.activate()
-        if not activation.success or activation.body_id != body:
-            if activation.success:
-                grip.release()
+        activation = grip.activate()  # the vacuum seals or not; it cannot tell on what
+        if not activation.success:
             yield from self._back_off(i, hover)
-            why = activation.reason if not activation.success else "gripped the wrong body"
-            return fail(f"suction: {why}")
-        if self.cfg.in_hand_pose == "simulator":
-            T_tool_com = grip.T_tool_object  # the held body's true pose (issue 19, leak 1)
-            T_tool_object = T_tool_com.as_matrix() @ self.world.objects[oid].T_com_object
+            return fail(f"suction: {activation.reason}")
+        T_true = self.cell.true_T_tool_object(i) if self.cfg.in_hand_pose == "simulator" else None
+        if T_true is not None:  # the ablation: the held body's true pose (issue 19, leak 1)
+            T_tool_object = T_true
         else:  # where the robot believes the object was when the cup took it
             T_tool_object = arm.tool_pose().inverse().as_matrix() @ self.belief[oid].as_matrix()
         self.holding[i] = (oid, T_tool_object)
@@ -1821,7 +1743,7 @@ class Episode:
             checks[0] += 1
             if checks[0] % 3 and grip.holding():
                 return False
-            return not grip.check_grip().holding
+            return not grip.check_grip()
 
         def lowered() -> bool:
             return lost() or grip.held_body_in_contact()
@@ -1899,10 +1821,10 @@ class Episode:
                 if out.stopped_early:
                     break
             yield from wait(arm, 0.15)
-            if not grip.check_grip().holding:
+            if not grip.check_grip():
                 return fail("grip lost before release", picked=True, lost=True)
             self._drop_at.pop(i, None)
-            grip.release()
+            self.cell.release(i)
         finally:
             self.holding[i] = None
             self._drop_at.pop(i, None)
@@ -2034,19 +1956,6 @@ class Episode:
             yield from self._move(
                 i, linear_trajectory(arm, arm.joint_positions(), _at_height(tool, hover), 0.2)
             )
-
-
-def execute_plan(
-    plan: Plan,
-    initial: SceneSpec,
-    target: SceneSpec | None = None,
-    config: ExecutorConfig | None = None,
-    faults: FaultConfig | None = None,
-    observer: Observer | None = None,
-) -> EpisodeResult:
-    """Run one episode (see :class:`Episode`); bad input raises :class:`ExecutionError` before
-    any motion, everything else ends in a recorded result."""
-    return Episode(plan, initial, target, config, faults, observer).run()
 
 
 def ideal_two_arm_ratio(levels: Sequence[int]) -> float:

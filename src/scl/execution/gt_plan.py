@@ -68,4 +68,5 @@ def ground_truth_plan(target: SceneSpec, initial: SceneSpec) -> Plan:
         correspondence,
         planner=GT_PLANNER_NAME,
         timing_s={"perception": 0.0, "graph": 0.0, "planning": 0.0},
+        shapes={o.id: o.shape for o in target.objects},
     )

@@ -8,9 +8,15 @@ object b*) the plan was built from.
 
 Project extensions (extra keys are allowed and kept; readers that do not know them ignore them):
 
+* per step ``"shape"``: the catalog class of the object the step moves (what perception
+  classified it as; the robot needs it to plan grasps and collisions, and never reads a scene
+  file for it);
 * per step ``"component"``: index of the weakly connected component (independent substructure)
   of the dependency graph the object belongs to; steps of different components never depend on
   each other, so two arms can build different components at the same time;
+* top level ``"obstacles"``: blocks perception saw in the initial scene that no step moves,
+  as ``[{"id": k, "shape": name, "pose": {...}}, ...]`` (perception's ids, like
+  ``initial_object``): the robot keeps clear of them (:func:`plan_obstacles`);
 * top level ``"graph"``: how the dependency graph was obtained (threshold, whether a cycle repair
   happened and which edges it dropped, edge confidences, ...).
 
@@ -31,6 +37,7 @@ import numpy as np
 
 from scl.core.errors import SclError
 from scl.core.geometry import QUAT_UNIT_TOLERANCE, Pose
+from scl.core.scene import SHAPE_NAMES
 
 __all__ = [
     "PLAN_FORMAT",
@@ -38,6 +45,7 @@ __all__ = [
     "PlanFormatError",
     "PlanStep",
     "plan_from_dict",
+    "plan_obstacles",
     "plan_to_dict",
     "plan_to_json",
     "read_plan",
@@ -66,6 +74,8 @@ class PlanStep:
         place_pose: Estimated pose the object must reach (target scene).
         component: Weakly connected component of the dependency graph (independent
             substructure), or ``None`` when not computed.
+        shape: Catalog class name of the object (as perceived), or ``None`` when the plan's
+            writer did not say (the robot then cannot execute the step).
     """
 
     step: int
@@ -75,6 +85,7 @@ class PlanStep:
     pick_pose: Pose
     place_pose: Pose
     component: int | None = None
+    shape: str | None = None
 
 
 @dataclass(frozen=True)
@@ -173,6 +184,9 @@ def _step(value: Any, k: int, source: str) -> PlanStep:
     component = value.get("component")
     if component is not None:
         component = _int(component, source, f"{where}.component")
+    shape = value.get("shape")
+    if shape is not None and shape not in SHAPE_NAMES:
+        raise _fail(source, f"{where}.shape", f"unknown class {shape!r}")
     return PlanStep(
         step=step,
         level=_int(value["level"], source, f"{where}.level"),
@@ -181,6 +195,7 @@ def _step(value: Any, k: int, source: str) -> PlanStep:
         pick_pose=_pose(value["pick_pose"], source, f"{where}.pick_pose"),
         place_pose=_pose(value["place_pose"], source, f"{where}.place_pose"),
         component=component,
+        shape=shape,
     )
 
 
@@ -295,6 +310,8 @@ def plan_to_dict(plan: Plan) -> dict[str, Any]:
         }
         if s.component is not None:
             d["component"] = int(s.component)
+        if s.shape is not None:
+            d["shape"] = s.shape
         steps.append(d)
     out: dict[str, Any] = {
         "format": PLAN_FORMAT,
@@ -346,3 +363,34 @@ def write_plan(plan: Plan, path: str | Path) -> Path:
     tmp.write_text(text, encoding="utf-8")
     tmp.replace(path)
     return path
+
+
+def plan_obstacles(plan: Plan) -> dict[int, tuple[str, Pose]]:
+    """The plan's ``extra["obstacles"]``: initial id → (class, estimated pose) of every block
+    seen and not moved. Raises :class:`PlanFormatError` on a malformed entry, an unknown class,
+    or an id that a step moves."""
+    raw = plan.extra.get("obstacles", [])
+    if not isinstance(raw, list):
+        raise PlanFormatError("<plan>: obstacles: expected a list")
+    moved = {s.initial_object for s in plan.steps}
+    out: dict[int, tuple[str, Pose]] = {}
+    for k, item in enumerate(raw):
+        where = f"obstacles[{k}]"
+        if not isinstance(item, dict):
+            raise _fail("<plan>", where, "expected an object")
+        oid = _int(item.get("id"), "<plan>", f"{where}.id")
+        shape = item.get("shape")
+        if shape not in SHAPE_NAMES:
+            raise _fail("<plan>", f"{where}.shape", f"unknown class {shape!r}")
+        if oid in moved or oid in out:
+            raise _fail("<plan>", f"{where}.id", f"object {oid} is moved by a step or repeated")
+        out[oid] = (shape, _pose(item.get("pose"), "<plan>", f"{where}.pose"))
+    return out
+
+
+def obstacle_entries(obstacles: Mapping[int, tuple[str, Pose]]) -> list[dict[str, Any]]:
+    """``extra["obstacles"]`` of initial id → (class, pose)."""
+    return [
+        {"id": int(k), "shape": shape, "pose": _pose_to_dict(pose)}
+        for k, (shape, pose) in sorted(obstacles.items())
+    ]

@@ -41,6 +41,7 @@ def plan_from_graph(
     planner: str = "scl",
     timing_s: Mapping[str, float] | None = None,
     skip_unmatched: bool = False,
+    shapes: Mapping[int, str] | None = None,
 ) -> Plan:
     """Build the plan of a dependency graph.
 
@@ -55,6 +56,8 @@ def plan_from_graph(
             the dependencies that name them) instead of failing; they are listed in
             ``extra["unmatched_targets"]``. For perceived scenes, where a misclassified object
             can leave a target without a partner of its class.
+        shapes: Target id -> catalog class name, written to every step (``None``: steps
+            without a shape).
 
     Raises:
         PlanFormatError: an object of the graph lacks a pose or a correspondence (unless
@@ -89,6 +92,7 @@ def plan_from_graph(
                 pick_pose=initial_poses[iid],
                 place_pose=target_poses[tid],
                 component=comp[tid],
+                shape=None if shapes is None else shapes[tid],
             )
         )
     extra: dict[str, Any] = {

@@ -6,12 +6,14 @@ one process (and one per worker process). The table is the plane z = 0 (CONTRACT
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
 import pybullet as p
 
+from scl.core.errors import SclError
 from scl.core.geometry import Pose
 from scl.core.observation import CameraView, Observation
 from scl.core.scene import ObjectSpec, SceneSpec
@@ -31,6 +33,10 @@ SLEEP_THRESHOLD = 1e-4
 (m/s) and angular (rad/s) speeds must stay below this (≈ 1 cm/s or 0.01 rad/s) for Bullet's 2 s
 before the body sleeps; a contact with a moving body or a force wakes it. Far below any real
 motion, far above the solver's creep (micrometres per second)."""
+
+
+class BoundaryError(SclError):
+    """Something read the world's truth during an episode without saying it may (issue 19)."""
 
 
 @dataclass(frozen=True)
@@ -70,6 +76,14 @@ class World:
 
     The executor's world uses all three; the data engine's world (structure generation and its
     stability check, datasets) uses none, so its scenes stay as they were generated.
+
+    **The runtime guard** (the robot/world boundary, issue 19). Once :meth:`seal` is called (a
+    work cell does it when an episode starts), the truth accessors — :meth:`pose`,
+    :meth:`poses`, :meth:`speeds`, :meth:`body_to_object`, :meth:`object_classes`,
+    :meth:`scene` and :attr:`objects` — raise :class:`BoundaryError` unless the caller opens
+    :meth:`truth` with its purpose: the simulated sensors and drivers, the fault injector, the
+    scorer after the episode, and the oracle ablations that are meant to read the truth. The
+    robot side never opens it.
     """
 
     def __init__(
@@ -89,9 +103,47 @@ class World:
         if self.client_id < 0:
             raise RuntimeError("could not start a PyBullet client")
         self.time_step_s = TIME_STEP_S
-        self.objects: dict[int, SpawnedObject] = {}
+        self._objects: dict[int, SpawnedObject] = {}
         self.sim_time_s = 0.0
+        self._sealed = False
+        self._truth_depth = 0
+        self.truth_reads: dict[str, int] = {}
+        """Purpose → how many times :meth:`truth` was opened for it while sealed."""
         self._reset_physics()
+
+    # -- the runtime guard -----------------------------------------------------------------
+    def seal(self) -> None:
+        """From now on the truth accessors raise outside :meth:`truth` (see the class doc)."""
+        self._sealed = True
+
+    @property
+    def sealed(self) -> bool:
+        return self._sealed
+
+    @contextmanager
+    def truth(self, purpose: str) -> Iterator[World]:
+        """Let the code inside read the world's truth; ``purpose`` says who and why (counted in
+        :attr:`truth_reads`)."""
+        if self._sealed:
+            self.truth_reads[purpose] = self.truth_reads.get(purpose, 0) + 1
+        self._truth_depth += 1
+        try:
+            yield self
+        finally:
+            self._truth_depth -= 1
+
+    def _guard(self, accessor: str) -> None:
+        if self._sealed and self._truth_depth == 0:
+            raise BoundaryError(
+                f"world.{accessor} read during an episode: the robot side knows only what its "
+                "sensors tell it (open World.truth(purpose) on the world side)"
+            )
+
+    @property
+    def objects(self) -> dict[int, SpawnedObject]:
+        """Scene object id → the spawned body (guarded)."""
+        self._guard("objects")
+        return self._objects
 
     # -- lifecycle -------------------------------------------------------------------------
     def _reset_physics(self) -> None:
@@ -122,7 +174,7 @@ class World:
             restitution=RESTITUTION,
             physicsClientId=cid,
         )
-        self.objects = {}
+        self._objects = {}
         self.sim_time_s = 0.0
 
     def _rolling_friction(self, shape: str) -> float:
@@ -153,7 +205,7 @@ class World:
     def spawn_object(self, spec: ObjectSpec) -> SpawnedObject:
         """Load one catalog object at its object-frame pose, with the contract's dynamics."""
         cid = self.client_id
-        if spec.id in self.objects:
+        if spec.id in self._objects:
             raise ValueError(f"object id {spec.id} already spawned")
         body = p.loadURDF(
             str(urdf_path(spec.shape)),
@@ -164,7 +216,7 @@ class World:
         info = p.getDynamicsInfo(body, -1, physicsClientId=cid)
         T_object_com = Pose.from_arrays(info[3], info[4]).as_matrix()
         obj = SpawnedObject(spec.id, spec.shape, body, T_object_com, np.linalg.inv(T_object_com))
-        self.objects[spec.id] = obj
+        self._objects[spec.id] = obj
         # Zero margin: PyBullet pads cylinders by 1 mm otherwise (mesh hulls are pre-shrunk).
         dynamics = {
             "lateralFriction": LATERAL_FRICTION,
@@ -190,19 +242,22 @@ class World:
         """Spawn every object of ``scene``; returns object id → body id."""
         for spec in scene.objects:
             self.spawn_object(spec)
-        return {oid: o.body_id for oid, o in self.objects.items()}
+        return {oid: o.body_id for oid, o in self._objects.items()}
 
     def body_to_object(self) -> dict[int, int]:
-        """Body id → scene object id (what cameras need to label pixels)."""
-        return {o.body_id: oid for oid, o in self.objects.items()}
+        """Body id → scene object id (what cameras need to label pixels; guarded)."""
+        self._guard("body_to_object")
+        return {o.body_id: oid for oid, o in self._objects.items()}
 
     def object_classes(self) -> dict[int, int]:
-        """Scene object id → catalog class index."""
-        return {oid: get_class(o.shape).index for oid, o in self.objects.items()}
+        """Scene object id → catalog class index (guarded)."""
+        self._guard("object_classes")
+        return {oid: get_class(o.shape).index for oid, o in self._objects.items()}
 
     def set_pose(self, object_id: int, pose: Pose) -> None:
         """Place an object's frame at ``pose`` with zero velocity (set-up only, never mid-task)."""
-        obj = self.objects[object_id]
+        self._guard("set_pose")
+        obj = self._objects[object_id]
         T_world_com = pose.as_matrix() @ obj.T_object_com
         com = Pose.from_matrix(T_world_com)
         cid = self.client_id
@@ -213,25 +268,34 @@ class World:
 
     def wake(self, object_id: int) -> None:
         """Wake a sleeping object (before forces that are not contacts act on it)."""
-        body = self.objects[object_id].body_id
+        self._guard("wake")
+        body = self._objects[object_id].body_id
         p.changeDynamics(
             body, -1, activationState=p.ACTIVATION_STATE_WAKE_UP, physicsClientId=self.client_id
         )
 
     def pose(self, object_id: int) -> Pose:
-        """Current pose of an object's frame (CONTRACT.md §1), from its centre-of-mass frame."""
-        obj = self.objects[object_id]
+        """Current pose of an object's frame (CONTRACT.md §1), from its centre-of-mass frame
+        (guarded)."""
+        self._guard("pose")
+        return self._pose(object_id)
+
+    def _pose(self, object_id: int) -> Pose:
+        obj = self._objects[object_id]
         pos, orn = p.getBasePositionAndOrientation(obj.body_id, physicsClientId=self.client_id)
         T_world_com = Pose.from_arrays(pos, orn).as_matrix()
         return Pose.from_matrix(T_world_com @ obj.T_com_object)
 
     def poses(self) -> dict[int, Pose]:
-        return {oid: self.pose(oid) for oid in self.objects}
+        """Scene object id → current pose (guarded)."""
+        self._guard("poses")
+        return {oid: self._pose(oid) for oid in self._objects}
 
     def speeds(self) -> dict[int, tuple[float, float]]:
-        """Object id → (linear speed m/s, angular speed rad/s)."""
+        """Object id → (linear speed m/s, angular speed rad/s) (guarded)."""
+        self._guard("speeds")
         out = {}
-        for oid, obj in self.objects.items():
+        for oid, obj in self._objects.items():
             v, w = p.getBaseVelocity(obj.body_id, physicsClientId=self.client_id)
             out[oid] = (float(np.linalg.norm(v)), float(np.linalg.norm(w)))
         return out
@@ -249,7 +313,9 @@ class World:
         noise: DepthNoise | None = None,
     ) -> Observation:
         """Render the world from ``views``: RGB, metric depth and object-id masks, with the table
-        composited analytically (see ``camera.TablePlane``)."""
+        composited analytically (see ``camera.TablePlane``). The id masks are ground truth
+        (guarded)."""
+        self._guard("observe")
         return render_observation(
             self.client_id,
             views,
@@ -260,5 +326,6 @@ class World:
         )
 
     def scene(self, base: SceneSpec) -> SceneSpec:
-        """``base`` with every spawned object's pose replaced by its current pose."""
-        return base.with_poses(self.poses())
+        """``base`` with every spawned object's pose replaced by its current pose (guarded)."""
+        self._guard("scene")
+        return base.with_poses({oid: self._pose(oid) for oid in self._objects})
