@@ -212,3 +212,34 @@ def test_plan_from_detections_uses_estimated_poses_and_centroids():
     assert by_target[1].place_pose.position == (0.0, 0.0, 0.09)
     np.testing.assert_allclose(object_centroid(7, targets[0].T_world_object), [0, 0, 0.03])
     plan.validate()
+
+
+def test_shapes_and_obstacles_round_trip_and_are_checked(tmp_path):
+    """Every step may carry its perceived class, and the plan the blocks seen and not moved;
+    an unknown class or an obstacle that a step moves is a one-line error."""
+    from scl.planning.plan import obstacle_entries, plan_obstacles
+
+    graph = graph_from_edges([3, 5], [(5, 3)])
+    target = {3: _pose(0.0), 5: _pose(0.0, 0.045)}
+    plan = plan_from_graph(
+        graph,
+        target,
+        {13: _pose(0.3), 15: _pose(0.4)},
+        {3: 13, 5: 15},
+        shapes={3: "cube", 5: "roof"},
+    )
+    assert [s.shape for s in plan.steps] == ["cube", "roof"]
+    seen = {17: ("cylinder", _pose(0.5))}
+    plan = Plan(
+        plan.planner, plan.steps, plan.dependencies, {}, {"obstacles": obstacle_entries(seen)}
+    )
+    back = read_plan(write_plan(plan, tmp_path / "plan.json"))
+    assert [s.shape for s in back.steps] == ["cube", "roof"]
+    assert plan_obstacles(back) == seen
+    data = plan_to_dict(plan)
+    data["steps"][0]["shape"] = "sphere"
+    with pytest.raises(PlanFormatError, match=r"steps\[0\]\.shape: unknown class 'sphere'"):
+        plan_from_dict(data)
+    moved = Plan(plan.planner, plan.steps, (), {}, {"obstacles": obstacle_entries({13: seen[17]})})
+    with pytest.raises(PlanFormatError, match="moved by a step"):
+        plan_obstacles(moved)
