@@ -48,6 +48,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         observations=not args.no_observations,
         initial=not args.no_initial,
         resolution=args.resolution,
+        colors=args.colors,
     )
     summary = generate_dataset(
         Path(args.out), settings, workers=args.workers, progress=not args.quiet
@@ -92,7 +93,14 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from scl.demo import run_demo
 
     weights = Path(args.weights) if args.weights else None
-    run_demo(Path(args.out), seed=args.seed, weights=weights, closed_loop=not args.open_loop)
+    run_demo(
+        Path(args.out),
+        seed=args.seed,
+        weights=weights,
+        closed_loop=not args.open_loop,
+        sensors=args.sensors,
+        colors=args.colors,
+    )
     return 0
 
 
@@ -116,6 +124,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="seed stream (streams of one seed never overlap)",
     )
     gen.add_argument("--resolution", type=positive_int, default=512, help="camera pixels")
+    gen.add_argument(
+        "--colors",
+        choices=("random", "single", "class"),
+        default="random",
+        help="block colours: random per block (default), single, or class (one per class)",
+    )
     gen.add_argument("--no-initial", action="store_true", help="skip initial layouts")
     gen.add_argument("--no-observations", action="store_true", help="skip camera renders")
     gen.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -161,6 +175,9 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument(
         "--open-loop", action="store_true", help="no re-observation and correction after places"
     )
+    from scl.run import add_sensing_arguments
+
+    add_sensing_arguments(demo)
     demo.set_defaults(func=_cmd_demo)
     return parser
 

@@ -32,10 +32,10 @@ from scl.execution.result import write_result
 from scl.perception.association import Detection, KnownObject, associate
 from scl.pipeline import MethodModels, MethodOutcome, plan_from_observations
 from scl.planning.plan import write_plan
-from scl.run import build
+from scl.run import Sensing, build
 from scl.scenes.generator import GeneratorConfig, StructureGenerator
 from scl.scenes.initial import generate_initial_layout
-from scl.sim.camera import DepthNoise, default_rig
+from scl.sim.camera import default_rig
 from scl.sim.world import World
 from scl.viz import frame_panels, montage, save_png
 
@@ -93,16 +93,23 @@ def _render_scene(scene: SceneSpec, center_xy, path: Path) -> None:
 
 
 def run_demo(
-    out: Path, seed: int = 0, weights: Path | None = None, closed_loop: bool = True
+    out: Path,
+    seed: int = 0,
+    weights: Path | None = None,
+    closed_loop: bool = True,
+    sensors: str = "realistic",
+    colors: str = "random",
 ) -> dict:
     """Run the demo and write its report to ``out``; returns the printed metrics. ``weights``:
     a folder with the three weight files instead of the shipped ones; ``closed_loop``: re-observe
-    with the cameras after every place and correct (else open loop)."""
+    with the cameras after every place and correct (else open loop); ``sensors`` and
+    ``colors``: the camera preset and the block colours (:class:`scl.run.Sensing`)."""
     models = MethodModels.load(weights)
+    sensing = Sensing(sensors, colors, seed)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     rng = np.random.default_rng([seed, 7])
-    noise = DepthNoise.default()
+    noise = sensing.preset().noise
     with StructureGenerator(GeneratorConfig()) as gen:
         generated = gen.generate(scene_seed(seed, "test", 0))
         target = generated.scene
@@ -116,8 +123,12 @@ def run_demo(
             ("initial", initial, tuple(initial.meta["staging_center_xy"])),
         ):
             gen.world.reset()
+            gen.world.set_appearance(sensing.appearance())
             gen.world.spawn_scene(scene)
-            obs = gen.world.observe(default_rig(center), rng=rng, noise=noise)
+            obs = gen.world.observe(
+                default_rig(center), rng=rng, noise=noise, calibration=sensing.calibration()
+            )
+            gen.world.set_appearance(None)
             observations[name] = obs
             path = out / f"{name}_cameras.png"
             save_png(montage([frame_panels(f) for f in obs.frames]), path)
@@ -136,7 +147,13 @@ def run_demo(
     t_plan = time.perf_counter()
 
     done = build(
-        plan, target, initial, closed_loop=closed_loop, perception=models.perception, seed=seed
+        plan,
+        target,
+        initial,
+        closed_loop=closed_loop,
+        perception=models.perception,
+        seed=seed,
+        sensing=sensing,
     )
     result = done.result
     write_result(result, plan, out / "result.json")
@@ -169,6 +186,7 @@ def run_demo(
         "position_error_mean_m": _mean([o.position_error for o in result.objects], 5),
         "orientation_error_sym_mean": _mean([o.orientation_error_sym for o in result.objects], 5),
         "closed_loop": closed_loop,
+        **sensing.to_dict(),
         "observations": done.observations,
         "corrections": result.count("correction"),
         "execution_failure": result.failure,

@@ -16,11 +16,14 @@ import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+import numpy as np
 import torch
 
+from scl.core.geometry import Pose
 from scl.core.observation import Observation
 from scl.core.scene import SHAPE_NAMES
 from scl.models.io import shipped_weights_dir
+from scl.objects.catalog import get_class
 from scl.perception.correspondence import (
     Matching,
     PosedObject,
@@ -39,6 +42,23 @@ from scl.planning.plan import Plan, obstacle_entries
 from scl.planning.planner import DependencyPredictor, plan_from_graph
 
 DEPENDENCY_FILE = "dependency.safetensors"
+TABLE_SNAP_M = 0.003
+"""A block whose estimated lowest point lies within this of the table (z = 0) rests on it."""
+
+
+def plan_pose(class_index: int, pose: Pose) -> Pose:
+    """An estimated pose as the plan states it: its orientation labelled as a catalogued
+    resting orientation (:func:`resting_pose`), and, for a block whose lowest point the
+    estimate puts within :data:`TABLE_SNAP_M` of the table, lifted or lowered onto it (the
+    table is where the robot knows it is; depth noise and calibration error put estimates a
+    millimetre or two into it)."""
+    rested = resting_pose(class_index, pose)
+    low = float(np.min(rested.transform_points(get_class(class_index).mesh.vertices)[:, 2]))
+    if abs(low) > TABLE_SNAP_M:
+        return rested
+    position = rested.position_array.copy()
+    position[2] -= low
+    return Pose.from_arrays(position, rested.orientation_array)
 
 
 @dataclass(frozen=True)
@@ -111,8 +131,8 @@ def plan_from_observations(
     t3 = time.perf_counter()
     plan = plan_from_graph(
         graph,
-        {k: resting_pose(d.class_index, d.pose) for k, d in enumerate(targets)},
-        {k: resting_pose(d.class_index, d.pose) for k, d in enumerate(initials)},
+        {k: plan_pose(d.class_index, d.pose) for k, d in enumerate(targets)},
+        {k: plan_pose(d.class_index, d.pose) for k, d in enumerate(initials)},
         matching.initial_for_target(),
         planner="scl",
         skip_unmatched=True,
@@ -120,7 +140,7 @@ def plan_from_observations(
     )
     moved = {s.initial_object for s in plan.steps}
     seen = {
-        k: (SHAPE_NAMES[d.class_index], resting_pose(d.class_index, d.pose))
+        k: (SHAPE_NAMES[d.class_index], plan_pose(d.class_index, d.pose))
         for k, d in enumerate(initials)
         if k not in moved
     }

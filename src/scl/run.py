@@ -52,22 +52,63 @@ def _rig_center(scene: SceneSpec) -> tuple[float, float]:
     return float(center[0]), float(center[1])
 
 
-def render_scene(scene: SceneSpec, seed: int) -> Observation:
-    """The scene as the project's cameras see it (default noise, rig at the staging centre when
-    the scene has one, else at the table centre)."""
-    from scl.sim.camera import DepthNoise, default_rig
+@dataclass(frozen=True)
+class Sensing:
+    """What the cameras and the blocks are like in one experiment: a sensor preset
+    (:data:`scl.sim.sensors.SENSOR_PRESETS`) and a colour mode (:class:`scl.sim.sensors.
+    Appearance`). ``seed`` fixes the episode's miscalibrated cameras and block colours (shared
+    by its planning images and its closed-loop looks)."""
+
+    sensors: str = "realistic"
+    colors: str = "random"
+    seed: int = 0
+
+    def preset(self):
+        from scl.sim.sensors import sensor_preset
+
+        try:
+            return sensor_preset(self.sensors)
+        except ValueError as exc:
+            raise RunInputError(str(exc)) from None
+
+    def appearance(self):
+        from scl.sim.sensors import Appearance
+
+        try:
+            return Appearance(self.colors, self.seed)
+        except ValueError as exc:
+            raise RunInputError(str(exc)) from None
+
+    def calibration(self):
+        from scl.sim.sensors import Calibration
+
+        return Calibration(self.preset().calibration, self.seed)
+
+    def to_dict(self) -> dict:
+        return {"sensors": self.sensors, "colors": self.colors}
+
+
+def render_scene(scene: SceneSpec, seed: int, sensing: Sensing | None = None) -> Observation:
+    """The scene as the project's cameras see it (``sensing``: the sensor preset and block
+    colours, default realistic and random; ``seed``: the noise; the rig at the staging centre
+    when the scene has one, else at the table centre)."""
+    from scl.sim.camera import default_rig
     from scl.sim.world import World
 
-    with World() as world:
+    sensing = sensing if sensing is not None else Sensing(seed=seed)
+    with World(appearance=sensing.appearance()) as world:
         world.spawn_scene(scene)
         return world.observe(
             default_rig(_rig_center(scene)),
             rng=np.random.default_rng(seed),
-            noise=DepthNoise.default(),
+            noise=sensing.preset().noise,
+            calibration=sensing.calibration(),
         )
 
 
-def load_input(path: str | Path, seed: int, render: bool = True) -> SceneInput:
+def load_input(
+    path: str | Path, seed: int, render: bool = True, sensing: Sensing | None = None
+) -> SceneInput:
     """A scene file (rendered unless ``render`` is false) or a capture folder."""
     path = Path(path)
     if path.is_dir():
@@ -75,7 +116,7 @@ def load_input(path: str | Path, seed: int, render: bool = True) -> SceneInput:
     if not path.exists():
         raise RunInputError(f"{path}: no such scene file or capture folder")
     scene = read_scene(path)
-    return SceneInput(render_scene(scene, seed) if render else None, scene)
+    return SceneInput(render_scene(scene, seed, sensing) if render else None, scene)
 
 
 def make_plan(
@@ -84,6 +125,7 @@ def make_plan(
     planner: str = "scl",
     seed: int = 0,
     weights: str | Path | None = None,
+    sensing: Sensing | None = None,
 ):
     """``(plan, target scene or None, initial scene or None, notes)`` for the command line."""
     from scl.execution.gt_plan import ground_truth_plan
@@ -93,14 +135,17 @@ def make_plan(
     if planner not in PLANNERS:
         raise RunInputError(f"unknown planner {planner!r} (available: {', '.join(PLANNERS)})")
     need_images = planner == "scl"
-    target = load_input(target_path, seed, need_images)
+    sensing = sensing if sensing is not None else Sensing(seed=seed)
+    target = load_input(target_path, seed, need_images, sensing)
     if initial_path is None:
         if target.scene is None:
             raise RunInputError("--initial is required when the target is a capture folder")
         layout = generate_initial_layout(target.scene, seed)
-        initial = SceneInput(render_scene(layout, seed + 1) if need_images else None, layout)
+        initial = SceneInput(
+            render_scene(layout, seed + 1, sensing) if need_images else None, layout
+        )
     else:
-        initial = load_input(initial_path, seed + 1, need_images)
+        initial = load_input(initial_path, seed + 1, need_images, sensing)
     if planner == "oracle":
         if target.scene is None or initial.scene is None:
             raise RunInputError("the oracle planner needs scene files, not capture folders")
@@ -145,15 +190,16 @@ def build(
     perception=None,
     seed: int = 0,
     wall_budget_s: float | None = None,
+    sensing: Sensing | None = None,
 ) -> BuildOutcome:
     """Execute ``plan`` (perception's ids, or the oracle's) with the simulated robot on the
     blocks of ``initial``, then score every target object. Closed loop re-observes through
     ``perception`` (:class:`~scl.perception.pipeline.PerceptionModels`) from the cell's cameras
-    (the project's sensor noise, seeded by ``seed``)."""
+    (``sensing``, default realistic sensors and random colours; noise seeded by ``seed``)."""
     from scl.execution.executor import ExecutorConfig
-    from scl.sim.camera import DepthNoise
     from scl.sim.episode import execute_plan
 
+    sensing = sensing if sensing is not None else Sensing(seed=seed)
     observer = None
     if closed_loop:
         from scl.execution.perception_observer import PerceptionObserver
@@ -170,8 +216,9 @@ def build(
         target,
         config,
         observer=observer,
-        camera_noise=DepthNoise.default(),
-        camera_seed=seed,
+        sensors=sensing.preset(),
+        sensor_seed=sensing.seed,
+        appearance=sensing.appearance(),
     )
     return BuildOutcome(result, observer.calls if observer is not None else 0)
 
@@ -179,7 +226,10 @@ def build(
 def cmd_plan(args: argparse.Namespace) -> int:
     from scl.planning.plan import write_plan
 
-    plan, _, _, notes = make_plan(args.target, args.initial, args.planner, args.seed, args.weights)
+    sensing = Sensing(args.sensors, args.colors, args.seed)
+    plan, _, _, notes = make_plan(
+        args.target, args.initial, args.planner, args.seed, args.weights, sensing
+    )
     out = write_plan(plan, args.out)
     for note in notes:
         print(f"note: {note}")
@@ -200,8 +250,9 @@ def cmd_run(args: argparse.Namespace) -> int:
                 "capture folders"
             )
     t0 = time.perf_counter()
+    sensing = Sensing(args.sensors, args.colors, args.seed)
     plan, target, initial, notes = make_plan(
-        args.target, args.initial, args.planner, args.seed, args.weights
+        args.target, args.initial, args.planner, args.seed, args.weights, sensing
     )
     assert target is not None and initial is not None
     perception = None
@@ -218,6 +269,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         closed_loop=args.closed_loop,
         perception=perception,
         seed=args.seed,
+        sensing=sensing,
     )
     result = outcome.result
     # the contract's success / completion are over every target object, planned or not
@@ -250,6 +302,8 @@ def evaluate_planner(
     progress: bool = True,
     wall_budget_s: float | None = None,
     split: str = "test",
+    sensors: str = "realistic",
+    colors: str = "random",
 ) -> dict:
     """The paper's metrics (CONTRACT.md §5b, §7) of ``planner`` over ``num_scenes`` generated
     scene pairs of the seed stream ``split`` (``test``: development; ``heldout``: the stream
@@ -258,6 +312,7 @@ def evaluate_planner(
     import sys
 
     from scl.data.seeds import scene_seed
+    from scl.execution.executor import ExecutionError
     from scl.execution.gt_plan import ground_truth_plan
     from scl.execution.result import mean_std
     from scl.pipeline import MethodModels, plan_from_observations
@@ -277,10 +332,11 @@ def evaluate_planner(
         for i in range(num_scenes):
             target = gen.generate(scene_seed(seed, split, i)).scene
             initial = generate_initial_layout(target, scene_seed(seed, split, i, "layout"))
+            sensing = Sensing(sensors, colors, scene_seed(seed, split, i, "sensing"))
             if planner == "scl":
                 assert models is not None
-                obs_t = render_scene(target, scene_seed(seed, split, i, "noise-target"))
-                obs_i = render_scene(initial, scene_seed(seed, split, i, "noise-initial"))
+                obs_t = render_scene(target, scene_seed(seed, split, i, "noise-target"), sensing)
+                obs_i = render_scene(initial, scene_seed(seed, split, i, "noise-initial"), sensing)
                 t0 = time.perf_counter()
                 plan = plan_from_observations(obs_t, obs_i, models).plan
                 planning_s = time.perf_counter() - t0
@@ -288,16 +344,23 @@ def evaluate_planner(
                 t0 = time.perf_counter()
                 plan = ground_truth_plan(target, initial)
                 planning_s = time.perf_counter() - t0
-            done = build(
-                plan,
-                target,
-                initial,
-                robots=robots,
-                closed_loop=closed_loop,
-                perception=models.perception if models else None,
-                seed=scene_seed(seed, split, i, "observer"),
-                wall_budget_s=wall_budget_s,
-            )
+            try:
+                done = build(
+                    plan,
+                    target,
+                    initial,
+                    robots=robots,
+                    closed_loop=closed_loop,
+                    perception=models.perception if models else None,
+                    seed=scene_seed(seed, split, i, "observer"),
+                    wall_budget_s=wall_budget_s,
+                    sensing=sensing,
+                )
+            except ExecutionError as exc:  # a plan the robot refuses is a failed episode
+                rows.append(_refused_row(i, len(target.objects), len(plan.steps), planning_s, exc))
+                if bar is not None:
+                    bar.update(1)
+                continue
             objs = done.result.objects
             rows.append(
                 {
@@ -332,6 +395,8 @@ def evaluate_planner(
         "levels": list(levels),
         "seed": seed,
         "split": split,
+        "sensors": sensors,
+        "colors": colors,
         "robots": robots,
         "closed_loop": closed_loop,
         "success_rate": float(np.mean([r["success"] for r in rows])),
@@ -344,6 +409,25 @@ def evaluate_planner(
         "sim_time_s": mean_std([r["sim_time_s"] for r in rows]),
         "wall_time_s": mean_std([r["wall_time_s"] for r in rows]),
         "episodes": [{k: v for k, v in r.items() if not isinstance(v, list)} for r in rows],
+    }
+
+
+def _refused_row(index: int, objects: int, planned: int, planning_s: float, exc) -> dict:
+    """The row of an episode whose plan the executor refused before any motion."""
+    return {
+        "index": index,
+        "objects": objects,
+        "planned": planned,
+        "success": False,
+        "completion": 0.0,
+        "steps_per_object": 0.0,
+        "position_error": [],
+        "orientation_error": [],
+        "orientation_error_sym": [],
+        "planning_s": planning_s,
+        "sim_time_s": 0.0,
+        "wall_time_s": 0.0,
+        "failure": f"plan refused: {exc}",
     }
 
 
@@ -360,6 +444,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         progress=not args.json,
         wall_budget_s=args.wall_budget,
         split=args.split,
+        sensors=args.sensors,
+        colors=args.colors,
     )
     text = json.dumps(summary, indent=1, allow_nan=False)
     if args.out:
@@ -378,6 +464,26 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def add_sensing_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--sensors`` and ``--colors`` (:class:`Sensing`)."""
+    from scl.sim.sensors import COLOR_MODES, DEFAULT_PRESET, SENSOR_PRESETS
+
+    parser.add_argument(
+        "--sensors",
+        choices=tuple(SENSOR_PRESETS),
+        default=DEFAULT_PRESET,
+        help="camera model: realistic (stereo depth error, 1-2 mm / 0.2 deg calibration "
+        "error; the default) or ideal (the earlier independent noise, exact calibration)",
+    )
+    parser.add_argument(
+        "--colors",
+        choices=COLOR_MODES,
+        default="random",
+        help="block colours: random per block (the default), single, or class (one per class, "
+        "which gives the class away)",
+    )
+
+
 def add_run_parsers(sub) -> None:
     """Register ``plan`` and ``run``."""
     for name, help_text in (
@@ -391,6 +497,7 @@ def add_run_parsers(sub) -> None:
         p.add_argument("--planner", choices=PLANNERS, default="scl")
         p.add_argument("--seed", type=base_seed, default=0, help="initial layout and sensor noise")
         p.add_argument("--weights", help="folder with the weights (default: shipped)")
+        add_sensing_arguments(p)
         p.add_argument("--out", required=True, help=f"{'plan' if name == 'plan' else 'result'}"
                        ".json to write")  # fmt: skip
         if name == "run":
@@ -418,6 +525,7 @@ def add_run_parsers(sub) -> None:
     e.add_argument("--robots", type=int, choices=(1, 2), default=1)
     e.add_argument("--closed-loop", action="store_true", help="re-observe with the cameras")
     e.add_argument("--weights", help="folder with the weights (default: shipped)")
+    add_sensing_arguments(e)
     e.add_argument(
         "--wall-budget", type=float, default=None, help="wall seconds per episode (default 1800)"
     )

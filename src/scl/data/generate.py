@@ -27,6 +27,7 @@ from scl.data.seeds import scene_seed
 from scl.data.storage import DATASET_FORMAT, DatasetPaths, SceneRecord, is_complete, write_record
 from scl.scenes.generator import GeneratorConfig, StructureGenerator
 from scl.scenes.initial import LayoutConfig, generate_initial_layout
+from scl.sim.sensors import COLOR_MODES, Appearance
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,9 @@ class DatasetSettings:
     observations: bool = True
     initial: bool = True
     resolution: int = 512
+    colors: str = "random"
+    """Block colours of the renders (:class:`scl.sim.sensors.Appearance`): ``random`` per
+    block (a block keeps its colour in its initial layout), ``single`` or ``class``."""
 
     def content_key(self) -> dict[str, Any]:
         d = asdict(self)
@@ -60,6 +64,8 @@ def _validate(settings: DatasetSettings, workers: int) -> None:
         raise DatasetError(f"--workers must be >= 1, got {workers}")
     if settings.resolution < 16:
         raise DatasetError(f"--resolution must be >= 16, got {settings.resolution}")
+    if settings.colors not in COLOR_MODES:
+        raise DatasetError(f"--colors must be one of {', '.join(COLOR_MODES)}: {settings.colors!r}")
     try:
         GeneratorConfig(objects=settings.objects, levels=settings.levels)
     except ValueError as exc:
@@ -124,6 +130,7 @@ def produce_record(
     target = result.scene
     t_gen = time.perf_counter()
     world = generator.world
+    world.set_appearance(Appearance(settings.colors, seed))
     target_obs = initial_obs = initial = None
     if settings.observations:
         world.reset()
@@ -140,6 +147,7 @@ def produce_record(
             center = tuple(initial.meta["staging_center_xy"])
             views = default_rig(center, resolution=settings.resolution)
             initial_obs = world.observe(views)
+    world.set_appearance(None)
     t_end = time.perf_counter()
     stats = {
         "attempts": result.attempts,

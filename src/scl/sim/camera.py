@@ -29,6 +29,7 @@ import math
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import pybullet as p
@@ -139,6 +140,20 @@ def depth_buffer_to_metric(
 # ----------------------------------------------------------------------------------------------
 
 
+class SensorNoise(Protocol):
+    """What a noise model does to a clean render (:class:`DepthNoise`,
+    :class:`scl.sim.sensors.StereoDepthNoise`)."""
+
+    def apply_depth(
+        self,
+        depth_m: NDArray[np.floating],
+        rng: np.random.Generator,
+        K: NDArray[np.float64] | None = None,
+    ) -> NDArray[np.float32]: ...
+
+    def apply_rgb(self, rgb: NDArray[np.uint8], rng: np.random.Generator) -> NDArray[np.uint8]: ...
+
+
 @dataclass(frozen=True)
 class DepthNoise:
     """An RGB-D sensor noise model, loosely that of an Intel RealSense D4xx at short range.
@@ -205,9 +220,13 @@ class DepthNoise:
         return mask
 
     def apply_depth(
-        self, depth_m: NDArray[np.floating], rng: np.random.Generator
+        self,
+        depth_m: NDArray[np.floating],
+        rng: np.random.Generator,
+        K: NDArray[np.float64] | None = None,
     ) -> NDArray[np.float32]:
-        """A noisy copy of a clean ``(H, W)`` depth image (m, 0 = no reading)."""
+        """A noisy copy of a clean ``(H, W)`` depth image (m, 0 = no reading); ``K`` is not
+        needed by this model (see :class:`scl.sim.sensors.StereoDepthNoise`)."""
         clean = np.asarray(depth_m, dtype=np.float64)
         valid = clean > 0.0
         edges = self.edge_mask(clean)
@@ -319,7 +338,7 @@ def render_frame(
     *,
     renderer: str = "tiny",
     rng: np.random.Generator | None = None,
-    noise: DepthNoise | None = None,
+    noise: SensorNoise | None = None,
     near_m: float = NEAR_M,
     far_m: float = FAR_M,
     table: TablePlane | None = None,
@@ -378,7 +397,7 @@ def render_frame(
     instance_ids = _object_id_lookup(segmentation, body_to_object)
     if noise is not None:
         assert rng is not None
-        depth_m = noise.apply_depth(depth_m, rng)
+        depth_m = noise.apply_depth(depth_m, rng, view.K)
         rgb = noise.apply_rgb(rgb, rng)
     return CameraFrame(view=view, rgb=rgb, depth_m=depth_m, instance_ids=instance_ids)
 
@@ -389,7 +408,7 @@ def render_observation(
     body_to_object: Mapping[int, int],
     *,
     rng: np.random.Generator | None = None,
-    noise: DepthNoise | None = None,
+    noise: SensorNoise | None = None,
     renderer: str = "tiny",
     table: TablePlane | None = None,
 ) -> Observation:

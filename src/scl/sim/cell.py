@@ -29,11 +29,12 @@ import pybullet as p
 from scl.core.geometry import Pose
 from scl.core.observation import BACKGROUND_ID, CameraView, Observation
 from scl.core.scene import SceneSpec
-from scl.sim.camera import DepthNoise, render_observation
+from scl.sim.camera import TablePlane, render_observation
 from scl.sim.robot.arm import MotionConfig, UR5eArm
 from scl.sim.robot.suction import SuctionConfig, SuctionGripper
 from scl.sim.robot.ur5e_model import UR5eSpec
-from scl.sim.world import World
+from scl.sim.sensors import Calibration, SensorPreset
+from scl.sim.world import TABLE_HALF_SIZE_M, World, calibrated
 
 ROBOT_MASK_ID = 1_000_000
 """Instance id the robot's pixels get while rendering (removed before the image leaves)."""
@@ -114,8 +115,9 @@ class SimCell:
         spec: The arms' model (tool included).
         motion: The arms' motor settings.
         suction: The suction grippers' physics.
-        camera_noise: The cameras' sensor model (``None``: ideal images).
-        camera_rng: The generator of the cameras' noise.
+        sensors: The cameras' sensor model: depth noise and calibration error
+            (:mod:`scl.sim.sensors`; ``None``: noise-free, exactly calibrated images).
+        sensor_seed: Seeds the noise and the calibration error.
     """
 
     def __init__(
@@ -127,14 +129,15 @@ class SimCell:
         spec: UR5eSpec,
         motion: MotionConfig | None = None,
         suction: SuctionConfig | None = None,
-        camera_noise: DepthNoise | None = None,
-        camera_rng: np.random.Generator | None = None,
+        sensors: SensorPreset | None = None,
+        sensor_seed: int = 0,
     ) -> None:
-        if camera_noise is not None and camera_rng is None:
-            raise ValueError("noisy cameras need a camera_rng")
         self.world = world
-        self.camera_noise = camera_noise
-        self.camera_rng = camera_rng
+        self.sensors = sensors
+        self._noise_rng = np.random.default_rng([sensor_seed, 19])
+        self._calibration = Calibration(
+            sensors.calibration if sensors is not None else None, sensor_seed
+        )
         world.spawn_scene(scene)
         self.arms: list[UR5eArm] = []
         self._grippers: list[SuctionGripper] = []
@@ -162,12 +165,19 @@ class SimCell:
         return np.concatenate([arm.joint_positions() for arm in self.arms])
 
     def look(self, views: Sequence[CameraView]) -> Observation:
-        """RGB-D images from the cameras ``views`` (their calibration), with the cell's sensor
-        noise; the robot's pixels carry no depth (a URDF self-filter: the robot's model
-        rendered at its measured joints), and the images name no object."""
+        """RGB-D images from the cameras ``views`` (the robot's calibration of them), with the
+        cell's sensor model: its noise, and each camera standing where it truly is, its
+        calibration error away from the view the frame reports. The robot's pixels carry no
+        depth (a URDF self-filter: the robot's model rendered at its measured joints), and the
+        images name no object."""
         robot = {arm.body_id: ROBOT_MASK_ID for arm in self.arms}
         obs = render_observation(
-            self.world.client_id, views, robot, rng=self.camera_rng, noise=self.camera_noise
+            self.world.client_id,
+            views,
+            robot,
+            rng=self._noise_rng,
+            noise=self.sensors.noise if self.sensors is not None else None,
+            table=TablePlane(half_size_m=TABLE_HALF_SIZE_M),
         )
         frames = []
         for f in obs.frames:
@@ -178,7 +188,7 @@ class SimCell:
             depth[f.instance_ids == ROBOT_MASK_ID] = 0.0
             ids = np.full_like(f.instance_ids, BACKGROUND_ID)
             frames.append(replace(f, depth_m=depth, instance_ids=ids))
-        return Observation(tuple(frames))
+        return calibrated(Observation(tuple(frames)), self._calibration)
 
     # ================================================================== actuators
 

@@ -26,9 +26,9 @@ from scl.execution.executor import Episode, ExecutorConfig, FaultConfig, start_c
 from scl.execution.observer import Observer
 from scl.execution.result import EpisodeResult, ObjectResult, object_errors
 from scl.planning.plan import Plan
-from scl.sim.camera import DepthNoise
 from scl.sim.cell import SimCell
 from scl.sim.robot.ur5e_model import UR5eSpec
+from scl.sim.sensors import Appearance, SensorPreset
 from scl.sim.world import World
 
 SETTLE_S = 2.0
@@ -80,14 +80,17 @@ def cell_for(
     plan: Plan,
     scene: SceneSpec,
     config: ExecutorConfig,
-    camera_noise: DepthNoise | None = None,
-    camera_seed: int = 0,
+    sensors: SensorPreset | None = None,
+    sensor_seed: int = 0,
+    appearance: Appearance | None = None,
 ) -> SimCell:
-    """A simulated cell holding ``scene``, its arms where the executor starts them."""
+    """A simulated cell holding ``scene`` (its blocks coloured by ``appearance``), its arms
+    where the executor starts them, its cameras of the ``sensors`` preset."""
     world = World(
         sleeping=config.sleeping,
         friction_anchors=config.friction_anchors,
         rolling_resistance_m=config.rolling_resistance_m,
+        appearance=appearance,
     )
     return SimCell(
         scene,
@@ -97,8 +100,8 @@ def cell_for(
         UR5eSpec(tool=config.tool),
         motion=config.motion,
         suction=config.suction,
-        camera_noise=camera_noise,
-        camera_rng=np.random.default_rng([camera_seed, 19]) if camera_noise else None,
+        sensors=sensors,
+        sensor_seed=sensor_seed,
     )
 
 
@@ -127,16 +130,17 @@ def execute_plan(
     config: ExecutorConfig | None = None,
     faults: FaultConfig | None = None,
     observer: Observer | None = None,
-    camera_noise: DepthNoise | None = None,
-    camera_seed: int = 0,
+    sensors: SensorPreset | None = None,
+    sensor_seed: int = 0,
+    appearance: Appearance | None = None,
 ) -> EpisodeResult:
     """Run one episode of ``plan`` on the blocks of ``scene`` and score it against ``target``
     (``None``: the plan's own place poses). Bad input raises
     :class:`~scl.execution.executor.ExecutionError` before any motion; everything else ends in
-    a recorded result. ``camera_noise``: the cameras' sensor model for the closed loop's looks
-    (``None``: ideal)."""
+    a recorded result. ``sensors``: the cameras' model for the closed loop's looks (``None``:
+    noise-free, exactly calibrated); ``appearance``: the blocks' colours."""
     config = config if config is not None else ExecutorConfig()
-    cell = cell_for(plan, scene, config, camera_noise, camera_seed)
+    cell = cell_for(plan, scene, config, sensors, sensor_seed, appearance)
     try:
         result = Episode(plan, cell, config, faults, observer).run()  # validates first
         return finish(cell, result, target if target is not None else plan_target(plan), config)

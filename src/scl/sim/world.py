@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pybullet as p
@@ -19,7 +19,8 @@ from scl.core.observation import CameraView, Observation
 from scl.core.scene import ObjectSpec, SceneSpec
 from scl.objects.assets import urdf_path
 from scl.objects.catalog import get_class
-from scl.sim.camera import DepthNoise, TablePlane, render_observation
+from scl.sim.camera import SensorNoise, TablePlane, render_observation
+from scl.sim.sensors import Appearance, Calibration
 
 GRAVITY_M_S2 = -9.81
 TIME_STEP_S = 1.0 / 240.0
@@ -70,6 +71,8 @@ class World:
             0.25 m (``tests/sim/test_world.py``). Flat blocks are left without it: they do not
             roll, and at their contacts it would cost a solver that is nearly twice as slow and
             bodies that fall asleep later.
+        appearance: how blocks are coloured (:class:`~scl.sim.sensors.Appearance`; ``None``:
+            the assets' class colours). Changeable per scene with :meth:`set_appearance`.
         sleeping: let objects at rest sleep (Bullet deactivation, see :data:`SLEEP_THRESHOLD`):
             no drift and no integration cost while nothing touches them. Bullet keeps a body
             awake while its broadphase box overlaps an awake one's (e.g. a moving arm's).
@@ -92,6 +95,7 @@ class World:
         sleeping: bool = False,
         friction_anchors: bool = False,
         rolling_resistance_m: float = 0.0,
+        appearance: Appearance | None = None,
     ) -> None:
         if not rolling_resistance_m >= 0.0:
             raise ValueError(f"rolling resistance must be >= 0 m, got {rolling_resistance_m}")
@@ -99,6 +103,7 @@ class World:
         self.sleeping = sleeping
         self.friction_anchors = friction_anchors
         self.rolling_resistance_m = rolling_resistance_m
+        self.appearance = appearance
         self.client_id = p.connect(p.GUI if gui else p.DIRECT)
         if self.client_id < 0:
             raise RuntimeError("could not start a PyBullet client")
@@ -239,10 +244,30 @@ class World:
         return obj
 
     def spawn_scene(self, scene: SceneSpec) -> dict[int, int]:
-        """Spawn every object of ``scene``; returns object id → body id."""
+        """Spawn every object of ``scene`` (coloured by :attr:`appearance`; a block keeps its
+        colour between a target and its initial layout, whose ``meta["target_ids"]`` names
+        it); returns object id → body id."""
         for spec in scene.objects:
             self.spawn_object(spec)
+        if self.appearance is not None:
+            names = (scene.meta or {}).get("target_ids")
+            blocks = [
+                (names[o.id] if isinstance(names, list) and o.id < len(names) else o.id, o)
+                for o in scene.objects
+            ]
+            colors = self.appearance.colors([(key, o.shape) for key, o in blocks])
+            for key, o in blocks:
+                p.changeVisualShape(
+                    self._objects[o.id].body_id,
+                    -1,
+                    rgbaColor=list(colors[key]),
+                    physicsClientId=self.client_id,
+                )
         return {oid: o.body_id for oid, o in self._objects.items()}
+
+    def set_appearance(self, appearance: Appearance | None) -> None:
+        """Colour the blocks of scenes spawned from now on by ``appearance``."""
+        self.appearance = appearance
 
     def body_to_object(self) -> dict[int, int]:
         """Body id → scene object id (what cameras need to label pixels; guarded)."""
@@ -310,13 +335,15 @@ class World:
         self,
         views: Sequence[CameraView],
         rng: np.random.Generator | None = None,
-        noise: DepthNoise | None = None,
+        noise: SensorNoise | None = None,
+        calibration: Calibration | None = None,
     ) -> Observation:
-        """Render the world from ``views``: RGB, metric depth and object-id masks, with the table
-        composited analytically (see ``camera.TablePlane``). The id masks are ground truth
-        (guarded)."""
+        """Render the world from ``views`` (where the cameras truly stand): RGB, metric depth
+        and object-id masks, with the table composited analytically (see
+        ``camera.TablePlane``). With ``calibration`` every frame carries the view as calibrated
+        instead (its extrinsic error). The id masks are ground truth (guarded)."""
         self._guard("observe")
-        return render_observation(
+        obs = render_observation(
             self.client_id,
             views,
             self.body_to_object(),
@@ -324,8 +351,16 @@ class World:
             noise=noise,
             table=TablePlane(half_size_m=TABLE_HALF_SIZE_M),
         )
+        return calibrated(obs, calibration)
 
     def scene(self, base: SceneSpec) -> SceneSpec:
         """``base`` with every spawned object's pose replaced by its current pose (guarded)."""
         self._guard("scene")
         return base.with_poses({oid: self._pose(oid) for oid in self._objects})
+
+
+def calibrated(obs: Observation, calibration: Calibration | None) -> Observation:
+    """``obs`` with every frame's view replaced by the view as ``calibration`` has it."""
+    if calibration is None:
+        return obs
+    return Observation(tuple(replace(f, view=calibration.calibrated(f.view)) for f in obs.frames))

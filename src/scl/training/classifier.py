@@ -29,7 +29,14 @@ from scl.models.pointnet2 import (
     PointNet2ClassifierConfig,
     normalize_to_unit_ball,
 )
-from scl.training.common import Log, LoopConfig, load_checkpoint, lr_at, save_checkpoint
+from scl.training.common import (
+    Log,
+    LoopConfig,
+    load_checkpoint,
+    lr_at,
+    save_checkpoint,
+    warm_start,
+)
 from scl.training.data import CloudCache
 
 MIN_OBJECT_POINTS = 20
@@ -45,6 +52,8 @@ class ClassifierTrainConfig:
     light: bool = True
     corrupt_probability: float = 0.5
     val_objects: int = 1500
+    init: str | None = None
+    """Weights to start from (fine-tuning), instead of a fresh network."""
 
 
 @dataclass(frozen=True)
@@ -187,7 +196,7 @@ def train_classifier(
     resumed = load_checkpoint(out, lambda m: _optimizer(m, loop))
     if resumed is None:
         net = PointNet2ClassifierConfig.light() if cfg.light else PointNet2ClassifierConfig()
-        model = PointNet2Classifier(net)
+        model = warm_start(cfg.init, PointNet2Classifier) if cfg.init else PointNet2Classifier(net)
         optimizer = _optimizer(model, loop)
         state: dict[str, Any] = {"step": 0, "best": -1.0, "elapsed_s": 0.0, "metrics": {}}
     else:

@@ -10,20 +10,23 @@ from pathlib import Path
 from scl.core.errors import DatasetError
 
 
-def cache_path(data_dir: Path, seed: int) -> Path:
+def cache_path(data_dir: Path, seed: int, sensors: str = "ideal") -> Path:
     """Where the labelled-cloud cache of a dataset folder lives (built on first use)."""
-    return Path(data_dir) / "cache" / f"perception-v2-seed{seed}.npz"
+    tag = "" if sensors == "ideal" else f"{sensors}-"
+    return Path(data_dir) / "cache" / f"perception-v2-{tag}seed{seed}.npz"
 
 
-def ensure_cache(data_dir: Path, seed: int, workers: int, progress: bool):
+def ensure_cache(data_dir: Path, seed: int, workers: int, progress: bool, sensors: str = "ideal"):
     """Load (building it first if needed) the labelled-cloud cache of ``data_dir``."""
     from scl.training.data import CloudCache, build_cache
 
-    path = cache_path(data_dir, seed)
+    path = cache_path(data_dir, seed, sensors)
     if not path.exists():
         if not (Path(data_dir) / "scenes").is_dir():
             raise DatasetError(f"{data_dir}: not a dataset folder (no scenes/)")
-        build_cache([Path(data_dir)], path, seed=seed, workers=workers, progress=progress)
+        build_cache(
+            [Path(data_dir)], path, seed=seed, workers=workers, progress=progress, sensors=sensors
+        )
     return CloudCache.load(path)
 
 
@@ -47,10 +50,17 @@ def add_train_parser(sub) -> None:
     train.add_argument("--eval-every", type=positive_int, default=250)
     train.add_argument("--seed", type=base_seed, default=0)
     train.add_argument("--noise-seed", type=int, default=0, help="sensor-noise stream of caches")
+    train.add_argument(
+        "--sensors",
+        choices=("realistic", "ideal"),
+        default="realistic",
+        help="sensor preset the caches see the renders through (scl.sim.sensors)",
+    )
     train.add_argument("--device", default="cpu")
     train.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads")
     train.add_argument("--workers", type=positive_int, default=1, help="cache-building workers")
     train.add_argument("--full", action="store_true", help="paper-width network, not .light()")
+    train.add_argument("--init", help="weights to fine-tune from (a fresh optimizer and schedule)")
     train.add_argument(
         "--geometry-only",
         action="store_true",
@@ -67,13 +77,17 @@ def run_train(args: argparse.Namespace) -> int:
     if out.suffix != ".safetensors":
         raise DatasetError(f"{out}: --out must end in .safetensors")
     progress = not args.quiet
-    train = [ensure_cache(Path(d), args.noise_seed, args.workers, progress) for d in args.data]
-    val = (
-        ensure_cache(Path(args.val), args.noise_seed, args.workers, progress) if args.val else None
-    )
+    caches = {"seed": args.noise_seed, "workers": args.workers, "progress": progress}
+    train = [ensure_cache(Path(d), sensors=args.sensors, **caches) for d in args.data]
+    val = ensure_cache(Path(args.val), sensors=args.sensors, **caches) if args.val else None
     out.parent.mkdir(parents=True, exist_ok=True)
     log = Log(out.with_suffix(".log.jsonl"), quiet=args.quiet)
-    extra = {"data": [str(d) for d in args.data], "val": args.val, "noise_seed": args.noise_seed}
+    extra = {
+        "data": [str(d) for d in args.data],
+        "val": args.val,
+        "noise_seed": args.noise_seed,
+        "sensors": args.sensors,
+    }
     t0 = time.perf_counter()
     if args.model == "segmenter":
         from scl.training.segmenter import SegmenterTrainConfig, train_segmenter
@@ -92,6 +106,7 @@ def run_train(args: argparse.Namespace) -> int:
             num_points=args.num_points or 2048,
             light=not args.full,
             color=not args.geometry_only,
+            init=args.init,
         )
         metrics = train_segmenter(train, val, out, cfg, log, extra)
     else:
@@ -107,7 +122,7 @@ def run_train(args: argparse.Namespace) -> int:
             threads=args.threads,
         )
         cfg = ClassifierTrainConfig(
-            loop=loop, num_points=args.num_points or 512, light=not args.full
+            loop=loop, num_points=args.num_points or 512, light=not args.full, init=args.init
         )
         metrics = train_classifier(train, val, out, cfg, log, extra)
     if not args.quiet:

@@ -58,6 +58,17 @@ def lr_at(step: int, cfg: LoopConfig) -> float:
     return cfg.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(frac, 1.0))))
 
 
+def warm_start(path: str | Path, expected: type) -> torch.nn.Module:
+    """The network of the weights file ``path``, to fine-tune from (a fresh optimizer and
+    schedule); it must be an ``expected``."""
+    from scl.models.io import load_model
+
+    model = load_model(path)
+    if not isinstance(model, expected):
+        raise ValueError(f"{path}: a {type(model).__name__}, not a {expected.__name__}")
+    return model
+
+
 def checkpoint_dir(out: Path) -> Path:
     return Path(out).with_name(Path(out).stem + ".ckpt")
 

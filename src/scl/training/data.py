@@ -40,7 +40,7 @@ def noisy_observation(obs: Observation, rng: np.random.Generator, noise=None) ->
     model = noise or DepthNoise.default()
     frames = tuple(
         dataclasses.replace(
-            f, depth_m=model.apply_depth(f.depth_m, rng), rgb=model.apply_rgb(f.rgb, rng)
+            f, depth_m=model.apply_depth(f.depth_m, rng, f.view.K), rgb=model.apply_rgb(f.rgb, rng)
         )
         for f in obs.frames
     )
@@ -82,10 +82,22 @@ class LabelledCloud:
 
 
 def labelled_clouds(
-    data_dir: Path, index: int, seed: int, fusion: FusionConfig | None = None
+    data_dir: Path,
+    index: int,
+    seed: int,
+    fusion: FusionConfig | None = None,
+    sensors: str = "ideal",
 ) -> list[LabelledCloud]:
-    """The noisy fused clouds (target, then initial when stored) of one dataset index."""
+    """The noisy fused clouds (target, then initial when stored) of one dataset index, seen
+    through the ``sensors`` preset (:data:`scl.sim.sensors.SENSOR_PRESETS`): its noise on the
+    stored clean renders and, where it has one, its calibration error (the clouds are fused
+    with the cameras as calibrated, not as rendered)."""
     from scl.data.storage import DatasetPaths, read_record
+    from scl.sim.sensors import Calibration, sensor_preset
+    from scl.sim.world import calibrated
+
+    preset = sensor_preset(sensors)
+    calibration = Calibration(preset.calibration, int(seed) * 1_000_003 + int(index))
 
     rec = read_record(DatasetPaths(Path(data_dir)), index)
     out = []
@@ -95,7 +107,9 @@ def labelled_clouds(
     ):
         if obs is None or scene is None:
             continue
-        noisy = noisy_observation(obs, noise_rng(seed, index, which))
+        noisy = calibrated(
+            noisy_observation(obs, noise_rng(seed, index, which), preset.noise), calibration
+        )
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)
             cloud: FusedCloud = fuse_observation(noisy, fusion)
@@ -114,9 +128,9 @@ def labelled_clouds(
     return out
 
 
-def _cache_worker(args: tuple[str, int, int]) -> list[LabelledCloud]:
-    data_dir, index, seed = args
-    return labelled_clouds(Path(data_dir), index, seed)
+def _cache_worker(args: tuple[str, int, int, str]) -> list[LabelledCloud]:
+    data_dir, index, seed, sensors = args
+    return labelled_clouds(Path(data_dir), index, seed, sensors=sensors)
 
 
 def _num_scenes(data_dir: Path) -> int:
@@ -133,14 +147,16 @@ def build_cache(
     workers: int = 1,
     limit: int | None = None,
     progress: bool = True,
+    sensors: str = "ideal",
 ) -> Path:
-    """Fuse every record of ``data_dirs`` into one labelled cloud cache at ``out`` (``.npz``)."""
+    """Fuse every record of ``data_dirs`` into one labelled cloud cache at ``out`` (``.npz``),
+    seen through the ``sensors`` preset."""
     jobs = []
     for d in data_dirs:
         n = _num_scenes(Path(d))
         if limit is not None:
             n = min(n, limit)
-        jobs += [(str(d), i, seed) for i in range(n)]
+        jobs += [(str(d), i, seed, sensors) for i in range(n)]
     clouds: list[LabelledCloud] = []
     bar = None
     if progress:
@@ -161,7 +177,8 @@ def build_cache(
                     bar.update(1)
     if bar is not None:
         bar.close()
-    save_clouds(clouds, out, {"sources": [str(d) for d in data_dirs], "seed": seed})
+    provenance = {"sources": [str(d) for d in data_dirs], "seed": seed, "sensors": sensors}
+    save_clouds(clouds, out, provenance)
     return Path(out)
 
 

@@ -35,7 +35,14 @@ from scl.perception.segmentation import (
     normalize_scene,
     segment_cloud,
 )
-from scl.training.common import Log, LoopConfig, load_checkpoint, lr_at, save_checkpoint
+from scl.training.common import (
+    Log,
+    LoopConfig,
+    load_checkpoint,
+    lr_at,
+    save_checkpoint,
+    warm_start,
+)
 from scl.training.data import CloudCache
 
 
@@ -49,6 +56,8 @@ class SegmenterTrainConfig:
     light: bool = True
     color: bool = True
     val_clouds: int = 40
+    init: str | None = None
+    """Weights to start from (fine-tuning), instead of a fresh network."""
 
 
 def _optimizer(model: torch.nn.Module, cfg: LoopConfig) -> torch.optim.Optimizer:
@@ -169,7 +178,9 @@ def train_segmenter(
             if cfg.light
             else PointNet2SegmenterConfig(in_channels=channels)
         )
-        model = PointNet2Segmenter(net_cfg)
+        model = (
+            warm_start(cfg.init, PointNet2Segmenter) if cfg.init else PointNet2Segmenter(net_cfg)
+        )
         optimizer = _optimizer(model, loop)
         state: dict[str, Any] = {"step": 0, "best": -1.0, "elapsed_s": 0.0, "metrics": {}}
     else:
