@@ -13,11 +13,12 @@ from scl.core.geometry import Pose, quat_multiply, yaw_quat
 from scl.core.observation import BACKGROUND_ID
 from scl.execution.perception_observer import ObserverConfig, PerceptionObserver
 from scl.perception.pipeline import PerceptionModels
-from scl.sim.camera import DepthNoise, default_rig, render_observation
+from scl.sim.camera import TablePlane, default_rig, render_observation
 from scl.sim.cell import ROBOT_MASK_ID, SimCell
 from scl.sim.robot.arm import HOME_Q_RAD
 from scl.sim.robot.ur5e_model import UR5E_SPEC
-from scl.sim.world import World
+from scl.sim.sensors import SensorPreset, sensor_preset
+from scl.sim.world import TABLE_HALF_SIZE_M, World
 
 
 @pytest.fixture(scope="module")
@@ -25,15 +26,13 @@ def models() -> PerceptionModels:
     return PerceptionModels.load()
 
 
-def _cell(noise: DepthNoise | None):
+def _cell(sensors: SensorPreset | None):
     """A cell with the small scene and one arm, its cup 6 cm above the stack pointing down (as
     after a place and retreat)."""
     scene = small_scene()
     base = Pose((-0.5, 0.0, 0.0), tuple(float(v) for v in yaw_quat(math.pi)))
-    rng = np.random.default_rng(0) if noise is not None else None
-    cell = SimCell(
-        scene, World(), [base], [np.asarray(HOME_Q_RAD)], UR5E_SPEC, None, None, noise, rng
-    )
+    start = [np.asarray(HOME_Q_RAD)]
+    cell = SimCell(scene, World(), [base], start, UR5E_SPEC, sensors=sensors)
     arm = cell.arms[0]
     tool = Pose.from_arrays([0.0, 0.0, 0.16], quat_multiply(yaw_quat(0.0), [1.0, 0.0, 0.0, 0.0]))
     q = arm.solve_ik(tool)
@@ -44,7 +43,7 @@ def _cell(noise: DepthNoise | None):
 
 @pytest.fixture
 def cell_with_arm():
-    cell, scene = _cell(DepthNoise.default())
+    cell, scene = _cell(sensor_preset("ideal"))
     yield cell, scene
     cell.close()
 
@@ -54,7 +53,9 @@ def test_the_cells_cameras_remove_exactly_the_robot_pixels_and_name_nothing():
     try:
         views = default_rig((0.0, 0.0), resolution=128)
         arm = cell.arms[0]
-        plain = render_observation(cell.world.client_id, views, {arm.body_id: ROBOT_MASK_ID})
+        robot = {arm.body_id: ROBOT_MASK_ID}
+        table = TablePlane(half_size_m=TABLE_HALF_SIZE_M)
+        plain = render_observation(cell.world.client_id, views, robot, table=table)
         robot = [f.instance_ids == ROBOT_MASK_ID for f in plain.frames]
         assert sum(int(m.sum()) for m in robot) > 100  # the arm is in view
         seen = cell.look(views)

@@ -8,21 +8,19 @@ from helpers import obj
 from scl.core.geometry import Pose
 from scl.core.scene import SceneSpec
 from scl.execution.rest import RestProbe, RestProbeConfig
-from scl.sim.camera import DepthNoise
 from scl.sim.cell import SimCell
 from scl.sim.robot.arm import HOME_Q_RAD
 from scl.sim.robot.ur5e_model import UR5E_SPEC
+from scl.sim.sensors import sensor_preset
 from scl.sim.world import World
 
 
 def _cell(z_m: float) -> SimCell:
+    """A cube ``z_m`` above the table (its centre), seen through the realistic sensors."""
     scene = SceneSpec((obj(0, "cube", (0.0, 0.0, z_m)),))
     base = Pose((-0.5, 0.0, 0.0), (0.0, 0.0, 1.0, 0.0))
-    rng = np.random.default_rng(0)
-    return SimCell(
-        scene, World(), [base], [np.asarray(HOME_Q_RAD)], UR5E_SPEC, None, None,
-        DepthNoise.default(), rng,
-    )  # fmt: skip
+    start = [np.asarray(HOME_Q_RAD)]
+    return SimCell(scene, World(), [base], start, UR5E_SPEC, sensors=sensor_preset("realistic"))
 
 
 def _looks_still(cell: SimCell, probe: RestProbe, steps_between: int) -> bool:

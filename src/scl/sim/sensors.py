@@ -70,10 +70,13 @@ class StereoDepthNoise:
     """Active-stereo depth error (see the module docstring); same interface as
     :class:`~scl.sim.camera.DepthNoise`.
 
-    ``σ_z = z² · σ_d / (f · b)`` with the focal length ``f`` (px) of the view's ``K``: with the
-    defaults 0.74 mm at the top camera's 0.3 m, 0.85 mm at the oblique cameras' 0.32 m (512 px
-    images, f ≈ 365 px).
+    ``σ_z = z² · σ_d / (f · b)`` with the focal length ``f`` (px) of the sensor's native
+    ``native_width_px`` image (an image rendered smaller is the native one resampled, with the
+    same depth error): with the defaults 0.74 mm at the top camera's 0.3 m, 0.85 mm at the
+    oblique cameras' 0.32 m (f ≈ 365 px).
     """
+
+    native_width_px: int = 512
 
     baseline_m: float = 0.05
     disparity_sigma_px: float = 0.15
@@ -132,9 +135,10 @@ class StereoDepthNoise:
         view's intrinsics) sets the focal length and the angles of incidence."""
         clean = np.asarray(depth_m, dtype=np.float64)
         h, w = clean.shape
-        focal = float(K[0, 0]) if K is not None else 0.5 * h / math.tan(math.radians(35.125))
+        scale = self.native_width_px / w
+        focal = float(K[0, 0]) * scale if K is not None else 0.5 * self.native_width_px / 0.7
         c = self.correlated_share
-        p = self.patch_px
+        p = max(1, round(self.patch_px / scale))
         coarse = rng.standard_normal((math.ceil(h / p), math.ceil(w / p)))
         shared = np.repeat(np.repeat(coarse, p, axis=0), p, axis=1)[:h, :w]
         unit = math.sqrt(1.0 - c) * rng.standard_normal((h, w)) + math.sqrt(c) * shared
