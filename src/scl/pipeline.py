@@ -31,10 +31,12 @@ from scl.perception.correspondence import (
     resting_pose,
 )
 from scl.perception.errors import PerceptionError
+from scl.perception.occupancy import OccupancyConfig, occupied_columns
 from scl.perception.pipeline import (
     DetectedObject,
     PerceptionConfig,
     PerceptionModels,
+    PerceptionResult,
     perceive_detailed,
 )
 from scl.planning.features import detection_centroids
@@ -90,10 +92,12 @@ class MethodOutcome:
     timing_s: dict[str, float] = field(default_factory=dict)
 
 
-def _perceive(obs: Observation, models: PerceptionModels, config: PerceptionConfig | None):
+def _perceive(
+    obs: Observation, models: PerceptionModels, config: PerceptionConfig | None
+) -> PerceptionResult:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
-        return perceive_detailed(obs, models, config).objects
+        return perceive_detailed(obs, models, config)
 
 
 def plan_from_observations(
@@ -106,8 +110,9 @@ def plan_from_observations(
     """Perceive both scenes and plan (see the module docstring). Target objects with no initial
     partner of their class are left out of the plan (``plan.extra["unmatched_targets"]``)."""
     t0 = time.perf_counter()
-    targets = _perceive(target_observation, models.perception, config)
-    initials = _perceive(initial_observation, models.perception, config)
+    targets = _perceive(target_observation, models.perception, config).objects
+    initial_result = _perceive(initial_observation, models.perception, config)
+    initials = initial_result.objects
     for name, found, obs in (
         ("target", targets, target_observation),
         ("initial", initials, initial_observation),
@@ -144,7 +149,18 @@ def plan_from_observations(
         for k, d in enumerate(initials)
         if k not in moved
     }
-    plan = replace(plan, extra={**plan.extra, "obstacles": obstacle_entries(seen)})
+    occupied = occupied_columns(
+        initial_result.cloud.points_world, [(d.class_index, d.pose) for d in initials]
+    )
+    extra = {
+        **plan.extra,
+        "obstacles": obstacle_entries(seen),
+        "occupied": {
+            "cell_m": OccupancyConfig().cell_m,
+            "columns": [c.to_list() for c in occupied],
+        },
+    }
+    plan = replace(plan, extra=extra)
     t4 = time.perf_counter()
     timing = {
         "perception": t1 - t0,

@@ -48,3 +48,27 @@ def test_a_held_object_may_not_touch_its_own_arm() -> None:
         assert reason is not None and reason.startswith("held object hits arm link")
     finally:
         scene.close()
+
+
+def test_the_arm_and_what_it_holds_keep_clear_of_occupied_space() -> None:
+    """A column the cameras see filled (a block perception missed) 2 cm under the cup stops a
+    configuration holding a cube there, and the bare cup 2 mm above it; far from it both
+    pass."""
+    base = Pose.from_arrays([-0.5, 0, 0], [0, 0, 0, 1])
+    scene = PlanningScene(UR5eSpec(), (base,))
+    try:
+        q = np.array([0.0, -1.3, 1.6, -1.87, -1.57, 0.0])
+        tool = scene.tool_matrix(0, q)[:3, 3]
+        under_cup = np.eye(4)
+        under_cup[2, 3] = 0.015
+        held = Held("cube", under_cup)
+        assert scene.check(0, q, held=held) is None
+        scene.add_occupied(0.01, [(float(tool[0]), float(tool[1]), float(tool[2]) - 0.02)])
+        reason = scene.check(0, q, held=held)
+        assert reason is not None and "occupied" in reason
+        assert scene.check(0, q) is None  # the bare cup is 2 cm above it
+        scene.add_occupied(0.01, [(float(tool[0]), float(tool[1]), float(tool[2]) - 0.002)])
+        reason = scene.check(0, q)
+        assert reason is not None and "occupied" in reason
+    finally:
+        scene.close()

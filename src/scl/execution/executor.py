@@ -82,7 +82,7 @@ from scl.execution.result import (
     object_errors,
 )
 from scl.objects.catalog import get_class
-from scl.planning.plan import Plan, PlanFormatError, plan_obstacles
+from scl.planning.plan import Plan, PlanFormatError, plan_obstacles, plan_occupied
 from scl.scenes.initial import table_orientations
 from scl.scenes.placement import rested_pose
 from scl.sim.robot.arm import HOME_Q_RAD, MotionConfig, UR5eArm
@@ -387,6 +387,7 @@ def validate_plan(plan: Plan, config: ExecutorConfig) -> None:
             )
     try:
         plan_obstacles(plan)
+        plan_occupied(plan)
     except PlanFormatError as exc:
         raise ExecutionError(str(exc)) from None
     order = {s.target_object: s.step for s in plan.steps}
@@ -518,6 +519,7 @@ class Episode:
         for oid, (shape, pose) in plan_obstacles(self.plan).items():
             self.shapes[oid] = shape
             self.belief[oid] = pose
+        self.scene.add_occupied(*plan_occupied(self.plan))
         self.status: dict[int, str] = {oid: "todo" for oid in self.goal}
         self.kind: dict[int, str] = {oid: "place" for oid in self.goal}
         self.retries: dict[int, int] = {oid: 0 for oid in self.goal}

@@ -103,6 +103,8 @@ class PlanningScene:
         self._held_com: dict[str, FloatArray] = {}
         self.arm_q: list[FloatArray] = [np.zeros(6) for _ in self.arm_ids]
         self.held: list[Held | None] = [None for _ in self.arm_ids]
+        self.occupied_bodies: list[int] = []
+        """Fixed boxes of space the cameras see filled that no known block explains."""
 
     def close(self) -> None:
         if self.client_id >= 0:
@@ -139,6 +141,17 @@ class PlanningScene:
                 p.resetBasePositionAndOrientation(
                     body, _HIDDEN, (0, 0, 0, 1), physicsClientId=self.client_id
                 )
+
+    def add_occupied(self, cell_m: float, columns: Sequence[tuple[float, float, float]]) -> None:
+        """Add occupied columns (x, y, top z; ``cell_m`` square, from the table up): the arms
+        and what they hold keep the object clearances to them."""
+        cid = self.client_id
+        for x, y, top in columns:
+            half = [cell_m / 2, cell_m / 2, top / 2]
+            shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
+            self.occupied_bodies.append(
+                p.createMultiBody(0, shape, basePosition=[x, y, top / 2], physicsClientId=cid)
+            )
 
     def move_object(self, oid: int, pose: Pose | None) -> None:
         """Move one object (``None``: take it out of the scene, e.g. while it is held)."""
@@ -276,6 +289,11 @@ class PlanningScene:
                 and self._near(held_body, obj, m.held_object)
             ):
                 return f"held object hits object {oid}"
+        for box in self.occupied_bodies:
+            if self._near(body, box, m.arm_object):
+                return "arm near space the cameras see occupied"
+            if held_body is not None and self._near(held_body, box, m.held_object):
+                return "held object near space the cameras see occupied"
         if held_body is not None:
             if self._near(held_body, self.table_id, m.held_table):
                 return "held object hits the table"

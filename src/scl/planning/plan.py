@@ -17,6 +17,9 @@ Project extensions (extra keys are allowed and kept; readers that do not know th
 * top level ``"obstacles"``: blocks perception saw in the initial scene that no step moves,
   as ``[{"id": k, "shape": name, "pose": {...}}, ...]`` (perception's ids, like
   ``initial_object``): the robot keeps clear of them (:func:`plan_obstacles`);
+* top level ``"occupied"``: ``{"cell_m": c, "columns": [[x, y, top_z], ...]}``, space in the
+  initial scene the cameras see filled that no detected block explains (a block perception
+  missed): the robot keeps clear of it (:func:`plan_occupied`);
 * top level ``"graph"``: how the dependency graph was obtained (threshold, whether a cycle repair
   happened and which edges it dropped, edge confidences, ...).
 
@@ -46,6 +49,7 @@ __all__ = [
     "PlanStep",
     "plan_from_dict",
     "plan_obstacles",
+    "plan_occupied",
     "plan_to_dict",
     "plan_to_json",
     "read_plan",
@@ -386,6 +390,29 @@ def plan_obstacles(plan: Plan) -> dict[int, tuple[str, Pose]]:
             raise _fail("<plan>", f"{where}.id", f"object {oid} is moved by a step or repeated")
         out[oid] = (shape, _pose(item.get("pose"), "<plan>", f"{where}.pose"))
     return out
+
+
+def plan_occupied(plan: Plan) -> tuple[float, list[tuple[float, float, float]]]:
+    """The plan's ``extra["occupied"]``: (cell size m, columns (x, y, top z)); no columns when
+    the plan has none. Raises :class:`PlanFormatError` on a malformed entry."""
+    raw = plan.extra.get("occupied")
+    if raw is None:
+        return 0.01, []
+    if not isinstance(raw, dict):
+        raise PlanFormatError("<plan>: occupied: expected an object with cell_m and columns")
+    cell = _number(raw.get("cell_m"), "<plan>", "occupied.cell_m")
+    if cell <= 0:
+        raise _fail("<plan>", "occupied.cell_m", f"must be > 0, got {cell}")
+    columns = raw.get("columns", [])
+    if not isinstance(columns, list):
+        raise _fail("<plan>", "occupied.columns", "expected a list of [x, y, top_z]")
+    out = []
+    for k, c in enumerate(columns):
+        x, y, top = _vector(c, 3, "<plan>", f"occupied.columns[{k}]")
+        if top <= 0:
+            raise _fail("<plan>", f"occupied.columns[{k}]", f"top {top} is not above the table")
+        out.append((x, y, top))
+    return cell, out
 
 
 def obstacle_entries(obstacles: Mapping[int, tuple[str, Pose]]) -> list[dict[str, Any]]:
