@@ -82,9 +82,9 @@ def _generated_open_scene(index: int, objects: tuple[int, int] = (8, 10)):
     return target, generate_initial_layout(target, scene_seed(7, "test", index, "layout"))
 
 
-def _place_first(plan, initial, target) -> dict[int, tuple[int, ...]]:
+def _place_first(plan, initial, target, config=None) -> dict[int, tuple[int, ...]]:
     """The executor's extra order (object → objects to place before it), found at setup."""
-    episode = sim_episode(plan, initial)
+    episode = sim_episode(plan, initial, config)
     episode._setup()
     try:
         return dict(episode.place_first)
@@ -118,6 +118,8 @@ def test_a_neighbour_over_the_goal_is_placed_after_the_object_it_blocks() -> Non
     plan = ground_truth_plan(target, initial)
     constrained = _place_first(plan, initial, target)
     assert constrained, "scene 27 has a blocked descent"
+    plan_alone = _place_first(plan, initial, target, ExecutorConfig(place_first_layer=False))
+    assert not any(plan_alone.values())  # the layer off: the plan's order alone
     result = execute_plan(plan, initial, target)
     placed = [a.object_id for a in result.actions if a.kind == "place" and a.success]
     in_place = {o.initial_object: o.in_place for o in result.objects}

@@ -288,9 +288,13 @@ class ExecutorConfig:
     without it finds a route for the object, and one for the neighbour back to its goal after
     it; the neighbour is placed again after the object (at most ``max_unbuilds_per_object``
     times an object)."""
+    place_first_layer: bool = True
+    """The executor's own geometric order on top of the plan's (:mod:`scl.execution.order`):
+    an object is placed before the neighbours whose descent it would block. Off, the plan's
+    dependencies alone order the steps, so the learned graph can be measured by itself."""
     release_order: bool = True
-    """Place an object before the neighbours that would block every release of it
-    (:func:`~scl.execution.order.release_blockers`)."""
+    """Within that layer, also place an object before the neighbours that would block every
+    release of it (:func:`~scl.execution.order.release_blockers`)."""
     friction_anchors: bool = True
     sleeping: bool = True
     rolling_resistance_m: float = 0.0005
@@ -582,8 +586,10 @@ class Episode:
         )
         self._final_places = 0
         self._looked_since_work = False
-        blockers = descent_blockers(self.scene, self.shapes, self.goal)
-        if cfg.release_order:
+        blockers = (
+            descent_blockers(self.scene, self.shapes, self.goal) if cfg.place_first_layer else {}
+        )
+        if cfg.place_first_layer and cfg.release_order:
             released = release_blockers(
                 self.scene, self.arms, self.shapes, self.goal, self.supports, cfg.leg, cfg.margins
             )
