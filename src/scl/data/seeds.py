@@ -21,6 +21,7 @@ PURPOSES: dict[str, int] = {
     "noise-target": 3,
     "noise-initial": 4,
     "observer": 5,
+    "sensing": 6,
 }
 """Purposes of a scene's seeds; new ones are appended, so existing seeds never change."""
 
