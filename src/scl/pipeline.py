@@ -44,16 +44,17 @@ from scl.planning.plan import Plan, obstacle_entries
 from scl.planning.planner import DependencyPredictor, plan_from_graph
 
 DEPENDENCY_FILE = "dependency.safetensors"
-TABLE_SNAP_M = 0.003
-"""A block whose estimated lowest point lies within this of the table (z = 0) rests on it."""
+TABLE_SNAP_M = 0.007
+"""A block whose estimated lowest point lies within this of the table (z = 0) rests on it:
+half the thinnest block's 15 mm, so no block resting on another comes this low."""
 
 
 def plan_pose(class_index: int, pose: Pose) -> Pose:
     """An estimated pose as the plan states it: its orientation labelled as a catalogued
     resting orientation (:func:`resting_pose`), and, for a block whose lowest point the
     estimate puts within :data:`TABLE_SNAP_M` of the table, lifted or lowered onto it (the
-    table is where the robot knows it is; depth noise and calibration error put estimates a
-    millimetre or two into it)."""
+    table is where the robot knows it is; depth noise and calibration error put estimates
+    millimetres into it)."""
     rested = resting_pose(class_index, pose)
     low = float(np.min(rested.transform_points(get_class(class_index).mesh.vertices)[:, 2]))
     if abs(low) > TABLE_SNAP_M:

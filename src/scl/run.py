@@ -191,11 +191,13 @@ def build(
     seed: int = 0,
     wall_budget_s: float | None = None,
     sensing: Sensing | None = None,
+    executor: dict | None = None,
 ) -> BuildOutcome:
     """Execute ``plan`` (perception's ids, or the oracle's) with the simulated robot on the
     blocks of ``initial``, then score every target object. Closed loop re-observes through
     ``perception`` (:class:`~scl.perception.pipeline.PerceptionModels`) from the cell's cameras
-    (``sensing``, default realistic sensors and random colours; noise seeded by ``seed``)."""
+    (``sensing``, default realistic sensors and random colours; noise seeded by ``seed``).
+    ``executor``: :class:`~scl.execution.executor.ExecutorConfig` fields to change."""
     from scl.execution.executor import ExecutorConfig
     from scl.sim.episode import execute_plan
 
@@ -207,7 +209,7 @@ def build(
         if perception is None:
             raise RunInputError("closed-loop execution needs the perception models")
         observer = PerceptionObserver.for_plan(plan, perception)
-    config = ExecutorConfig(arms=robots, closed_loop=closed_loop)
+    config = replace(ExecutorConfig(arms=robots, closed_loop=closed_loop), **(executor or {}))
     if wall_budget_s is not None:
         config = replace(config, wall_budget_s=wall_budget_s)
     result = execute_plan(
@@ -289,6 +291,86 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """One evaluation episode: scene ``index`` of the ``split`` stream of base ``seed``, the
+    planner, the sensors and colours, and how the robot executes."""
+
+    planner: str
+    seed: int
+    split: str
+    index: int
+    sensors: str = "realistic"
+    colors: str = "random"
+    robots: int = 1
+    closed_loop: bool = False
+
+
+def evaluate_episode(
+    gen,
+    spec: EpisodeSpec,
+    models,
+    *,
+    wall_budget_s: float | None = None,
+    executor: dict | None = None,
+) -> dict:
+    """Generate, plan, execute and score one episode; its row of the evaluation. ``gen``: a
+    :class:`~scl.scenes.generator.StructureGenerator` with the scenes' settings; ``models``:
+    :class:`~scl.pipeline.MethodModels` (needed by ``scl`` and the closed loop);
+    ``executor``: :class:`~scl.execution.executor.ExecutorConfig` fields to change (ablations)."""
+    from scl.data.seeds import scene_seed
+    from scl.execution.executor import ExecutionError
+    from scl.execution.gt_plan import ground_truth_plan
+    from scl.pipeline import plan_from_observations
+    from scl.scenes.initial import generate_initial_layout
+
+    seed, split, i = spec.seed, spec.split, spec.index
+    target = gen.generate(scene_seed(seed, split, i)).scene
+    initial = generate_initial_layout(target, scene_seed(seed, split, i, "layout"))
+    sensing = Sensing(spec.sensors, spec.colors, scene_seed(seed, split, i, "sensing"))
+    t0 = time.perf_counter()
+    if spec.planner == "scl":
+        obs_t = render_scene(target, scene_seed(seed, split, i, "noise-target"), sensing)
+        obs_i = render_scene(initial, scene_seed(seed, split, i, "noise-initial"), sensing)
+        t0 = time.perf_counter()
+        plan = plan_from_observations(obs_t, obs_i, models).plan
+    else:
+        plan = ground_truth_plan(target, initial)
+    planning_s = time.perf_counter() - t0
+    try:
+        done = build(
+            plan,
+            target,
+            initial,
+            robots=spec.robots,
+            closed_loop=spec.closed_loop,
+            perception=models.perception if models else None,
+            seed=scene_seed(seed, split, i, "observer"),
+            wall_budget_s=wall_budget_s,
+            sensing=sensing,
+            executor=executor,
+        )
+    except ExecutionError as exc:  # a plan the robot refuses is a failed episode
+        return _refused_row(i, len(target.objects), len(plan.steps), planning_s, exc)
+    objs = done.result.objects
+    return {
+        "index": i,
+        "objects": len(target.objects),
+        "planned": len(plan.steps),
+        "success": done.success,
+        "completion": done.completion,
+        "steps_per_object": done.steps_per_object,
+        "position_error": [o.position_error for o in objs],
+        "orientation_error": [o.orientation_error for o in objs],
+        "orientation_error_sym": [o.orientation_error_sym for o in objs],
+        "in_place": [o.in_place for o in objs],
+        "planning_s": planning_s,
+        "sim_time_s": done.result.sim_time_s,
+        "wall_time_s": done.result.wall_time_s,
+        "failure": done.result.failure,
+    }
+
+
 def evaluate_planner(
     planner: str,
     num_scenes: int,
@@ -311,13 +393,9 @@ def evaluate_planner(
     robot, score."""
     import sys
 
-    from scl.data.seeds import scene_seed
-    from scl.execution.executor import ExecutionError
-    from scl.execution.gt_plan import ground_truth_plan
     from scl.execution.result import mean_std
-    from scl.pipeline import MethodModels, plan_from_observations
+    from scl.pipeline import MethodModels
     from scl.scenes.generator import GeneratorConfig, StructureGenerator
-    from scl.scenes.initial import generate_initial_layout
 
     if planner not in PLANNERS:
         raise RunInputError(f"unknown planner {planner!r} (available: {', '.join(PLANNERS)})")
@@ -330,55 +408,8 @@ def evaluate_planner(
         bar = tqdm(total=num_scenes, unit="scene", desc=f"evaluate {planner}", file=sys.stderr)
     with StructureGenerator(GeneratorConfig(objects=objects, levels=levels)) as gen:
         for i in range(num_scenes):
-            target = gen.generate(scene_seed(seed, split, i)).scene
-            initial = generate_initial_layout(target, scene_seed(seed, split, i, "layout"))
-            sensing = Sensing(sensors, colors, scene_seed(seed, split, i, "sensing"))
-            if planner == "scl":
-                assert models is not None
-                obs_t = render_scene(target, scene_seed(seed, split, i, "noise-target"), sensing)
-                obs_i = render_scene(initial, scene_seed(seed, split, i, "noise-initial"), sensing)
-                t0 = time.perf_counter()
-                plan = plan_from_observations(obs_t, obs_i, models).plan
-                planning_s = time.perf_counter() - t0
-            else:
-                t0 = time.perf_counter()
-                plan = ground_truth_plan(target, initial)
-                planning_s = time.perf_counter() - t0
-            try:
-                done = build(
-                    plan,
-                    target,
-                    initial,
-                    robots=robots,
-                    closed_loop=closed_loop,
-                    perception=models.perception if models else None,
-                    seed=scene_seed(seed, split, i, "observer"),
-                    wall_budget_s=wall_budget_s,
-                    sensing=sensing,
-                )
-            except ExecutionError as exc:  # a plan the robot refuses is a failed episode
-                rows.append(_refused_row(i, len(target.objects), len(plan.steps), planning_s, exc))
-                if bar is not None:
-                    bar.update(1)
-                continue
-            objs = done.result.objects
-            rows.append(
-                {
-                    "index": i,
-                    "objects": len(target.objects),
-                    "planned": len(plan.steps),
-                    "success": done.success,
-                    "completion": done.completion,
-                    "steps_per_object": done.steps_per_object,
-                    "position_error": [o.position_error for o in objs],
-                    "orientation_error": [o.orientation_error for o in objs],
-                    "orientation_error_sym": [o.orientation_error_sym for o in objs],
-                    "planning_s": planning_s,
-                    "sim_time_s": done.result.sim_time_s,
-                    "wall_time_s": done.result.wall_time_s,
-                    "failure": done.result.failure,
-                }
-            )
+            episode = EpisodeSpec(planner, seed, split, i, sensors, colors, robots, closed_loop)
+            rows.append(evaluate_episode(gen, episode, models, wall_budget_s=wall_budget_s))
             if bar is not None:
                 bar.update(1)
     if bar is not None:
@@ -424,6 +455,7 @@ def _refused_row(index: int, objects: int, planned: int, planning_s: float, exc)
         "position_error": [],
         "orientation_error": [],
         "orientation_error_sym": [],
+        "in_place": [],
         "planning_s": planning_s,
         "sim_time_s": 0.0,
         "wall_time_s": 0.0,

@@ -1,0 +1,208 @@
+"""The whole method behind the robot/world boundary (issue 19), on held-out scenes.
+
+Images → perception → graph → plan → robot, with the settings of the issue's "Must show":
+
+* ``realistic-closed``  realistic sensors, random colours, closed loop (the main figure);
+* ``ideal-closed``      the same scenes with the ideal sensors (and random colours);
+* ``realistic-open``    the same scenes in open loop;
+* ``simulator-hand``    realistic, closed loop, with the in-hand pose read from the simulator
+                        (the leak before issue 19, kept switchable to measure it);
+* ``realistic-open-simulator-hand``  the same in open loop.
+
+Each setting appends one JSON line per episode to ``OUT/<setting>.jsonl`` as it goes (partial
+results survive; a rerun skips finished indices) and writes ``OUT/summary.json`` with 95 %
+Wilson intervals for the success rate and a normal interval for the completion. Seeds come
+from the ``heldout`` stream (``docs/held-out.md``) unless ``--split`` says otherwise.
+
+Usage::
+
+    .venv/bin/python benchmarks/boundary.py --setting realistic-closed --scenes 20 --seed 1 \\
+        --workers 2 --out docs/results/boundary
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+import traceback
+from pathlib import Path
+
+import numpy as np
+
+SETTINGS = {
+    "realistic-closed": {"sensors": "realistic", "closed_loop": True, "executor": {}},
+    "ideal-closed": {"sensors": "ideal", "closed_loop": True, "executor": {}},
+    "realistic-open": {"sensors": "realistic", "closed_loop": False, "executor": {}},
+    "simulator-hand": {
+        "sensors": "realistic",
+        "closed_loop": True,
+        "executor": {"in_hand_pose": "simulator"},
+    },
+    "realistic-open-simulator-hand": {
+        "sensors": "realistic",
+        "closed_loop": False,
+        "executor": {"in_hand_pose": "simulator"},
+    },
+}
+OBJECTS, LEVELS = (8, 10), (3, 3)
+_STATE: dict = {}
+
+
+def _init(weights: str | None) -> None:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import torch
+
+    from scl.pipeline import MethodModels
+    from scl.scenes.generator import GeneratorConfig, StructureGenerator
+
+    torch.set_num_threads(1)
+    _STATE["models"] = MethodModels.load(weights)
+    _STATE["gen"] = StructureGenerator(GeneratorConfig(objects=OBJECTS, levels=LEVELS))
+
+
+def run_episode(job: tuple[str, int, str, int, str]) -> dict:
+    """One episode → its JSON record (a crash is recorded, not raised)."""
+    from scl.run import EpisodeSpec, evaluate_episode
+
+    setting, seed, split, index, colors = job
+    spec = SETTINGS[setting]
+    record: dict = {"setting": setting, "seed": seed, "split": split, "index": index}
+    t0 = time.perf_counter()
+    try:
+        episode = EpisodeSpec(
+            "scl", seed, split, index, spec["sensors"], colors, 1, spec["closed_loop"]
+        )
+        record.update(
+            evaluate_episode(_STATE["gen"], episode, _STATE["models"], executor=spec["executor"])
+        )
+    except Exception as exc:  # a crash is a finding: record it, keep going
+        record["error"] = f"{type(exc).__name__}: {exc}"
+        record["traceback"] = traceback.format_exc(limit=6)
+    record["episode_wall_s"] = round(time.perf_counter() - t0, 2)
+    return record
+
+
+def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval of a proportion."""
+    if n == 0:
+        return (math.nan, math.nan)
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def summarize(records: list[dict]) -> dict:
+    ok = [r for r in records if "error" not in r]
+    n = len(records)
+    wins = sum(bool(r.get("success")) for r in ok)
+    completion = [r["completion"] for r in ok] + [0.0] * (n - len(ok))
+    c_mean = float(np.mean(completion)) if completion else math.nan
+    c_half = 1.96 * float(np.std(completion, ddof=1)) / math.sqrt(n) if n > 1 else math.nan
+    good = [r for r in ok if r["success"]]
+
+    def errors(rows, key):
+        return [v for r in rows for v, placed in zip(r[key], r["in_place"], strict=True) if placed]
+
+    return {
+        "episodes": n,
+        "crashed": n - len(ok),
+        "success_rate": wins / n if n else math.nan,
+        "success_ci95": wilson(wins, n),
+        "completion_rate": c_mean,
+        "completion_ci95": (c_mean - c_half, c_mean + c_half),
+        "planned_share": float(np.mean([r["planned"] / r["objects"] for r in ok])) if ok else None,
+        "steps_per_object": float(np.mean([r["steps_per_object"] for r in ok])) if ok else None,
+        "position_error_mm_in_place": 1000 * float(np.mean(errors(ok, "position_error")))
+        if any(r["in_place"] for r in ok)
+        else None,
+        "position_error_mm_successful": 1000 * float(np.mean(errors(good, "position_error")))
+        if good
+        else None,
+        "orientation_error_sym_in_place": float(np.mean(errors(ok, "orientation_error_sym")))
+        if any(r["in_place"] for r in ok)
+        else None,
+        "planning_s": float(np.mean([r["planning_s"] for r in ok])) if ok else None,
+        "episode_wall_s": float(np.mean([r["episode_wall_s"] for r in records])) if n else None,
+        "failures": [
+            {"index": r["index"], "failure": r.get("failure") or r.get("error")}
+            for r in records
+            if not r.get("success")
+        ],
+    }
+
+
+def _commit() -> str | None:
+    import subprocess
+
+    try:
+        return subprocess.run(
+            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
+def _done(path: Path) -> set[int]:
+    if not path.exists():
+        return set()
+    return {json.loads(line)["index"] for line in path.read_text().splitlines() if line.strip()}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--setting", choices=sorted(SETTINGS), required=True, action="append")
+    parser.add_argument("--scenes", type=int, default=20)
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--split", choices=("heldout", "test"), default="heldout")
+    parser.add_argument("--colors", choices=("random", "single", "class"), default="random")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--weights", help="folder with the weights (default: shipped)")
+    parser.add_argument("--out", type=Path, default=Path("docs/results/boundary"))
+    args = parser.parse_args(argv)
+    command = "benchmarks/boundary.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    args.out.mkdir(parents=True, exist_ok=True)
+    jobs = []
+    for setting in args.setting:
+        done = _done(args.out / f"{setting}.jsonl")
+        jobs += [
+            (setting, args.seed, args.split, i, args.colors)
+            for i in range(args.scenes)
+            if i not in done
+        ]
+    import multiprocessing as mp
+
+    with mp.get_context("spawn").Pool(args.workers, _init, (args.weights,)) as pool:
+        for record in pool.imap_unordered(run_episode, jobs):
+            with (args.out / f"{record['setting']}.jsonl").open("a") as f:
+                f.write(json.dumps(record, allow_nan=False) + "\n")
+            print(
+                f"{record['setting']} {record['index']}: success {record.get('success')}, "
+                f"completion {record.get('completion', 0):.2f}, "
+                f"{record['episode_wall_s']:.0f} s"
+                + (f" ({record['error']})" if "error" in record else ""),
+                flush=True,
+            )
+    summary_path = args.out / "summary.json"
+    summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+    for setting in args.setting:
+        path = args.out / f"{setting}.jsonl"
+        records = [json.loads(line) for line in path.read_text().splitlines() if line]
+        summary[setting] = {
+            "command": command,
+            "commit": _commit(),
+            "split": args.split,
+            "seed": args.seed,
+            "colors": args.colors,
+            **summarize(records),
+        }
+    summary_path.write_text(json.dumps(summary, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
