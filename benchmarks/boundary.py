@@ -33,6 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
+from scl.core.provenance import git_commit
+
 SETTINGS = {
     "realistic-closed": {"sensors": "realistic", "closed_loop": True, "executor": {}},
     "ideal-closed": {"sensors": "ideal", "closed_loop": True, "executor": {}},
@@ -136,17 +138,6 @@ def summarize(records: list[dict]) -> dict:
     }
 
 
-def _commit() -> str | None:
-    import subprocess
-
-    try:
-        return subprocess.run(
-            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
-
-
 def _done(path: Path) -> set[int]:
     if not path.exists():
         return set()
@@ -194,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
         records = [json.loads(line) for line in path.read_text().splitlines() if line]
         summary[setting] = {
             "command": command,
-            "commit": _commit(),
+            "commit": git_commit(),
             "split": args.split,
             "seed": args.seed,
             "colors": args.colors,

@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from scl.core.provenance import git_commit
+
 SUITES = {
     "open": {"objects": (8, 10), "levels": (3, 3), "closed": False, "faults": False, "arms": 1},
     "closed-large": {
@@ -161,25 +163,12 @@ def _ms(values) -> dict:
     return {"mean": float(np.mean(values)), "std": float(np.std(values)), "n": len(values)}
 
 
-def _commit() -> str | None:
-    import subprocess
-
-    if os.environ.get("SCL_COMMIT"):
-        return os.environ["SCL_COMMIT"]
-    try:
-        return subprocess.run(
-            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
-
-
 def summarize(suite: str, records: list[dict], command: str) -> dict:
     ok = [r for r in records if "error" not in r]
     out: dict = {
         "suite": suite,
         "command": command,
-        "commit": _commit(),
+        "commit": git_commit(),
         "settings": {k: v for k, v in SUITES[suite].items()},
         "episodes": len(records),
         "crashed": len(records) - len(ok),
