@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from scl.core.provenance import git_commit
+from scl.core.stats import mean_interval, wilson_interval
 
 SETTINGS = {
     "realistic-closed": {"sensors": "realistic", "closed_loop": True, "executor": {}},
@@ -88,23 +89,11 @@ def run_episode(job: tuple[str, int, str, int, str]) -> dict:
     return record
 
 
-def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95 % Wilson score interval of a proportion."""
-    if n == 0:
-        return (math.nan, math.nan)
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return (max(0.0, centre - half), min(1.0, centre + half))
-
-
 def summarize(records: list[dict]) -> dict:
     ok = [r for r in records if "error" not in r]
     n = len(records)
     wins = sum(bool(r.get("success")) for r in ok)
-    completion = [r["completion"] for r in ok] + [0.0] * (n - len(ok))
-    c_mean = float(np.mean(completion)) if completion else math.nan
-    c_half = 1.96 * float(np.std(completion, ddof=1)) / math.sqrt(n) if n > 1 else math.nan
+    completion = [r["completion"] for r in ok] + [0.0] * (n - len(ok))  # a crash builds nothing
     good = [r for r in ok if r["success"]]
 
     def errors(rows, key):
@@ -114,9 +103,9 @@ def summarize(records: list[dict]) -> dict:
         "episodes": n,
         "crashed": n - len(ok),
         "success_rate": wins / n if n else math.nan,
-        "success_ci95": wilson(wins, n),
-        "completion_rate": c_mean,
-        "completion_ci95": (c_mean - c_half, c_mean + c_half),
+        "success_ci95": wilson_interval(wins, n),
+        "completion_rate": float(np.mean(completion)) if completion else math.nan,
+        "completion_ci95": mean_interval(completion),
         "planned_share": float(np.mean([r["planned"] / r["objects"] for r in ok])) if ok else None,
         "steps_per_object": float(np.mean([r["steps_per_object"] for r in ok])) if ok else None,
         "position_error_mm_in_place": 1000 * float(np.mean(errors(ok, "position_error")))
