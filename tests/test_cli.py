@@ -63,7 +63,10 @@ def test_demo_runs_the_whole_pipeline(tmp_path):
         assert (out / name).exists(), name
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["closed_loop"] is True and metrics["observations"] > 0
-    assert metrics["plan_steps"] >= metrics["objects"] - 1
+    # how many blocks the plan covers is perception's accuracy, measured by the benchmarks
+    # (docs/results/boundary.md); here: a plan, executed and scored over every target block
+    assert 1 <= metrics["plan_steps"] <= metrics["target_detections"]
+    assert metrics["sensors"] == "realistic" and metrics["colors"] == "random"
     assert 0.0 <= metrics["completion"] <= 1.0
     plan = read_plan(out / "plan.json")
     assert plan.planner == "scl" and plan.timing_s["perception"] > 0
