@@ -5,6 +5,7 @@ Images → perception → graph → plan → robot, with the settings of the iss
 * ``realistic-closed``  realistic sensors, random colours, closed loop (the main figure);
 * ``ideal-closed``      the same scenes with the ideal sensors (and random colours);
 * ``realistic-open``    the same scenes in open loop;
+* ``ideal-open``        open loop with the ideal sensors;
 * ``simulator-hand``    realistic, closed loop, with the in-hand pose read from the simulator
                         (the leak before issue 19, kept switchable to measure it);
 * ``realistic-open-simulator-hand``  the same in open loop.
@@ -40,6 +41,7 @@ SETTINGS = {
     "realistic-closed": {"sensors": "realistic", "closed_loop": True, "executor": {}},
     "ideal-closed": {"sensors": "ideal", "closed_loop": True, "executor": {}},
     "realistic-open": {"sensors": "realistic", "closed_loop": False, "executor": {}},
+    "ideal-open": {"sensors": "ideal", "closed_loop": False, "executor": {}},
     "simulator-hand": {
         "sensors": "realistic",
         "closed_loop": True,
