@@ -144,7 +144,9 @@ def test_train_cli_builds_cache_and_trains(tmp_path):
             "--quiet",
         ]
     )
-    assert rc == 0 and out.exists() and (data / "cache" / "perception-v2-seed0.npz").exists()
+    # the cache is seen through the default (realistic) sensor preset, and named after it
+    cache = data / "cache" / "perception-v2-realistic-seed0.npz"
+    assert rc == 0 and out.exists() and cache.exists()
 
 
 def test_train_cli_rejects_bad_input(tmp_path, capsys):
