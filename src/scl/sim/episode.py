@@ -20,6 +20,7 @@ from dataclasses import replace
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from scl.core.errors import SclError
 from scl.core.geometry import Pose
 from scl.core.scene import ObjectSpec, SceneSpec
 from scl.execution.executor import Episode, ExecutorConfig, FaultConfig, start_configurations
@@ -35,8 +36,9 @@ SETTLE_S = 2.0
 """How long the finished structure may settle before it is scored (it stops earlier at rest)."""
 
 
-class ScoringError(ValueError):
-    """The world holds fewer blocks of a class than the target needs."""
+class ScoringError(SclError, ValueError):
+    """The world holds fewer blocks of a class than the target needs (one-line message: the
+    target and the initial scene are not the same blocks)."""
 
 
 def score(
