@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from scl.core.provenance import git_commit
+from scl.core.provenance import git_commit, portable_command
 from scl.core.stats import mean_interval, wilson_interval
 
 SETTINGS = {
@@ -146,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--weights", help="folder with the weights (default: shipped)")
     parser.add_argument("--out", type=Path, default=Path("docs/results/boundary"))
     args = parser.parse_args(argv)
-    command = "benchmarks/boundary.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    command = portable_command("benchmarks/boundary.py", argv if argv is not None else sys.argv[1:])
     args.out.mkdir(parents=True, exist_ok=True)
     jobs = []
     for setting in args.setting:

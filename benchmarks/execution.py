@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from scl.core.provenance import git_commit
+from scl.core.provenance import git_commit, portable_command
 
 SUITES = {
     "open": {"objects": (8, 10), "levels": (3, 3), "closed": False, "faults": False, "arms": 1},
@@ -238,7 +238,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path("docs/results/execution"))
     args = parser.parse_args(argv)
-    command = "benchmarks/execution.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    command = portable_command(
+        "benchmarks/execution.py", argv if argv is not None else sys.argv[1:]
+    )
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / f"{args.suite}.jsonl"
     done = _done(path)
