@@ -351,24 +351,9 @@ def evaluate_episode(
             executor=executor,
         )
     except ExecutionError as exc:  # a plan the robot refuses is a failed episode
-        return _refused_row(i, len(target.objects), len(plan.steps), planning_s, exc)
-    objs = done.result.objects
-    return {
-        "index": i,
-        "objects": len(target.objects),
-        "planned": len(plan.steps),
-        "success": done.success,
-        "completion": done.completion,
-        "steps_per_object": done.steps_per_object,
-        "position_error": [o.position_error for o in objs],
-        "orientation_error": [o.orientation_error for o in objs],
-        "orientation_error_sym": [o.orientation_error_sym for o in objs],
-        "in_place": [o.in_place for o in objs],
-        "planning_s": planning_s,
-        "sim_time_s": done.result.sim_time_s,
-        "wall_time_s": done.result.wall_time_s,
-        "failure": done.result.failure,
-    }
+        row = _episode_row(i, len(target.objects), len(plan.steps), planning_s, None)
+        return {**row, "failure": f"plan refused: {exc}"}
+    return _episode_row(i, len(target.objects), len(plan.steps), planning_s, done.result)
 
 
 def evaluate_planner(
@@ -443,23 +428,27 @@ def evaluate_planner(
     }
 
 
-def _refused_row(index: int, objects: int, planned: int, planning_s: float, exc) -> dict:
-    """The row of an episode whose plan the executor refused before any motion."""
+def _episode_row(
+    index: int, objects: int, planned: int, planning_s: float, result: EpisodeResult | None
+) -> dict:
+    """One episode's row of an evaluation; ``result`` ``None``: the executor refused the plan
+    before any motion (nothing built)."""
+    scored = result.objects if result is not None else []
     return {
         "index": index,
         "objects": objects,
         "planned": planned,
-        "success": False,
-        "completion": 0.0,
-        "steps_per_object": 0.0,
-        "position_error": [],
-        "orientation_error": [],
-        "orientation_error_sym": [],
-        "in_place": [],
+        "success": result.success if result is not None else False,
+        "completion": result.completion if result is not None else 0.0,
+        "steps_per_object": result.steps_per_object if result is not None else 0.0,
+        "position_error": [o.position_error for o in scored],
+        "orientation_error": [o.orientation_error for o in scored],
+        "orientation_error_sym": [o.orientation_error_sym for o in scored],
+        "in_place": [o.in_place for o in scored],
         "planning_s": planning_s,
-        "sim_time_s": 0.0,
-        "wall_time_s": 0.0,
-        "failure": f"plan refused: {exc}",
+        "sim_time_s": result.sim_time_s if result is not None else 0.0,
+        "wall_time_s": result.wall_time_s if result is not None else 0.0,
+        "failure": result.failure if result is not None else None,
     }
 
 

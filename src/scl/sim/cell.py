@@ -252,7 +252,7 @@ class SimCell:
 
     # ================================================================== ablations
 
-    def true_T_tool_object(self, i: int, object_frame: bool = True) -> np.ndarray | None:
+    def true_T_tool_object(self, i: int) -> np.ndarray | None:
         """The held block's true pose in arm ``i``'s tool frame, as attached — the in-hand pose
         leak of issue 19, kept only for ``in_hand_pose="simulator"`` (an ablation)."""
         gripper = self._grippers[i]
