@@ -135,7 +135,7 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--quiet", action="store_true", help="no progress bar")
     gen.set_defaults(func=_cmd_generate)
 
-    from scl.perception.evaluate import add_evaluate_parser
+    from scl.evaluation.perception import add_evaluate_parser
     from scl.training.cli import add_train_parser
     from scl.training.dependency_cli import add_evaluate_graph_parser, extend_train_parser
 

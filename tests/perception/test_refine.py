@@ -64,3 +64,135 @@ def test_refinement_repairs_a_split_and_a_merge(scene_and_obs):
         obj = scene.object(int(oid))
         assert h.class_index == obj.class_index, obj.shape
         assert np.linalg.norm(h.fit.pose.position_array - obj.pose.position_array) < 0.003
+
+
+def _render_colored(scene, mode: str, seed: int = 3):
+    from scl.sim.camera import DepthNoise, default_rig
+    from scl.sim.sensors import Appearance
+    from scl.sim.world import World
+
+    world = World(appearance=Appearance(mode, seed))
+    try:
+        world.spawn_scene(scene)
+        rig = default_rig(resolution=256)
+        return world.observe(rig, rng=np.random.default_rng(seed), noise=DepthNoise.default())
+    finally:
+        world.close()
+
+
+def _perfect_fit_new(cloud, scene, views, cfg):
+    ids = cloud.object_ids
+
+    def fit_new(idx, hint, quick=False):
+        major = int(np.bincount(ids[idx][ids[idx] >= 0]).argmax())
+        p = np.eye(8)[scene.object(major).class_index]
+        return _fit_hypothesis(cloud, idx, p, hint, views, cfg, seed=99, fallback=not quick)
+
+    return fit_new
+
+
+def _stacked_cubes():
+    from perception.scenes import _rested
+    from scl.core.scene import ObjectSpec, SceneSpec
+
+    return SceneSpec(
+        (
+            ObjectSpec(0, "cube", _rested("cube", "upright", (0.0, 0.0), 0.2)),
+            ObjectSpec(1, "cube", _rested("cube", "upright", (0.0, 0.0), 0.2, z_base=0.03)),
+        ),
+        ((1, 0),),
+    )
+
+
+def test_colour_seam_separates_two_blocks_and_ignores_shading():
+    from scl.perception.refine import colour_seam
+
+    rng = np.random.default_rng(0)
+    pts = np.concatenate([rng.uniform(0, 0.03, (300, 3)), rng.uniform(0, 0.03, (300, 3))])
+    pts[300:, 2] += 0.03  # the second block stands on the first
+    red, teal = np.array([200, 60, 50]), np.array([40, 150, 160])
+    shade = rng.uniform(0.5, 1.0, (600, 1))  # faces lit differently
+    two = np.concatenate([np.tile(red, (300, 1)), np.tile(teal, (300, 1))]) * shade
+    one = np.tile(red, (600, 1)) * shade
+    seam = colour_seam(pts, np.clip(two + rng.normal(0, 3, two.shape), 0, 255).astype(np.uint8))
+    assert seam.minor_share > 0.45 and seam.separation > 0.2 and seam.coherence > 0.9
+    assert set(np.flatnonzero(seam.labels == seam.labels[0])) == set(range(300))
+    flat = colour_seam(pts, np.clip(one + rng.normal(0, 3, one.shape), 0, 255).astype(np.uint8))
+    assert flat.separation < 0.03 or flat.coherence < 0.7
+
+
+def test_two_stacked_cubes_of_different_colour_are_told_apart_from_a_cuboid():
+    """A column of two cubes is one upright cuboid to the mesh; their colours show the seam.
+    With one colour for every block there is no seam, and the column stays one fit."""
+
+    scene = _stacked_cubes()
+    cfg = PerceptionConfig()
+    results = {}
+    for mode in ("random", "single"):
+        obs = _render_colored(scene, mode)
+        cloud = fuse_observation(obs)
+        views = DepthView.from_observation(obs)
+        both = np.flatnonzero(cloud.object_ids >= 0)
+        cuboid = _fit_hypothesis(cloud, both, np.eye(8)[7], None, views, cfg, seed=0)
+        assert cuboid.fit.inlier_fraction > 0.95  # the merge explains the points perfectly
+        fit_new = _perfect_fit_new(cloud, scene, views, cfg)
+        results[mode] = refine_instances(cloud, [cuboid], fit_new, views, cfg.pose)
+    colours = np.array(
+        list(
+            __import__("scl.sim.sensors", fromlist=["Appearance"])
+            .Appearance("random", 3)
+            .colors([(0, "cube"), (1, "cube")])
+            .values()
+        )
+    )
+    assert np.linalg.norm(colours[0, :3] - colours[1, :3]) > 0.2  # the premise: two colours
+    split = results["random"]
+    assert sorted(h.class_index for h in split) == [0, 0]
+    truth = sorted(o.pose.position_array[2] for o in scene.objects)
+    got = sorted(h.fit.pose.position_array[2] for h in split)
+    assert np.allclose(got, truth, atol=0.003)
+    assert [h.class_index for h in results["single"]] == [7]
+
+
+def test_a_fit_floating_over_nothing_is_lowered_onto_the_table():
+    """An upright cylinder whose top is hidden under a block slides along its axis at no cost
+    to the fit; raised 12 mm with nothing under its foot, it is put back on the table, and
+    the block on top, which rests on the cylinder, stays where it is."""
+    from dataclasses import replace
+
+    from scipy.spatial import cKDTree
+
+    from perception.scenes import _rested
+    from scl.core.geometry import Pose
+    from scl.core.scene import ObjectSpec, SceneSpec
+    from scl.perception.refine import settle_unsupported
+
+    scene = SceneSpec(
+        (
+            ObjectSpec(0, "cylinder", _rested("cylinder", "upright", (0.0, 0.0), 0.0)),
+            ObjectSpec(1, "cube", _rested("cube", "upright", (0.0, 0.0), 0.4, z_base=0.06)),
+        ),
+        ((1, 0),),
+    )
+    obs = _render_colored(scene, "single")
+    cloud = fuse_observation(obs)
+    views = DepthView.from_observation(obs)
+    cfg = PerceptionConfig()
+    hyps = []
+    for obj in scene.objects:
+        idx = np.flatnonzero(cloud.object_ids == obj.id)
+        hyps.append(
+            _fit_hypothesis(cloud, idx, np.eye(8)[obj.class_index], None, views, cfg, seed=1)
+        )
+    truth = [h.fit.pose.position_array.copy() for h in hyps]
+    raised = Pose.from_arrays(truth[0] + [0, 0, 0.012], hyps[0].fit.pose.orientation_array)
+    hyps[0] = replace(
+        hyps[0], fit=replace(hyps[0].fit, pose=raised, T_world_object=raised.as_matrix())
+    )
+    tree = cKDTree(cloud.points_world)
+    settled, moved = settle_unsupported(cloud, hyps, RefineConfig(), tree)
+    assert moved
+    assert abs(settled[0].fit.pose.position_array[2] - truth[0][2]) < 0.002
+    assert np.allclose(settled[1].fit.pose.position_array, truth[1])
+    _, moved_again = settle_unsupported(cloud, settled, RefineConfig(), tree)
+    assert not moved_again  # both rest on something now

@@ -31,6 +31,7 @@ from scl.core.observation import BACKGROUND_ID, Observation
 from scl.core.scene import SceneSpec
 from scl.models.io import load_model, shipped_weights_dir
 from scl.models.pointnet2 import PointNet2Classifier, PointNet2Segmenter, normalize_to_unit_ball
+from scl.objects.catalog import get_class
 from scl.perception.errors import PerceptionError
 from scl.perception.fusion import FusedCloud, FusionConfig, fuse_observation
 from scl.perception.pose import DepthView, PoseConfig, PoseEstimate, estimate_pose
@@ -100,6 +101,9 @@ class PerceptionConfig:
         refine: instance refinement by model fitting (:mod:`scl.perception.refine`); ``None``
             keeps the segmenter's instances as they are.
         min_points: segments with fewer points are ignored.
+        max_table_sink_m: a fit whose mesh reaches deeper than this below the table (z = 0)
+            is no block: points the table removal left (noise at grazing angles) fit a block
+            under the table; dropped.
         seed: seeds every sampling step.
     """
 
@@ -114,6 +118,7 @@ class PerceptionConfig:
     segmenter_vote_weight: float = 1.0
     segmenter_vote_epsilon: float = 0.02
     min_points: int = 15
+    max_table_sink_m: float = 0.006
     refine: RefineConfig | None = field(default_factory=RefineConfig)
     seed: int = 0
 
@@ -321,7 +326,11 @@ def perceive_detailed(
         cls_probs, embs = _classify(models, cloud, [h.indices for h in hyps], cfg)
         probs = [_combine(cls_probs[k], votes_of(h.indices), cfg) for k, h in enumerate(hyps)]
     timings["refine"] = time.perf_counter() - t4
+    kept: list[NDArray[np.intp]] = []
     for k, h in enumerate(hyps):
+        if _lowest_point_m(h) < -cfg.max_table_sink_m:
+            continue
+        kept.append(h.indices)
         p = probs[k]
         conf = float(np.clip(p[h.class_index], 0, 1) * np.clip(h.fit.score, 0, 1))
         objects.append(
@@ -344,7 +353,13 @@ def perceive_detailed(
     timings["total"] = time.perf_counter() - t0
     if not objects:
         warnings.warn("perception found no objects in the observation", UserWarning, stacklevel=2)
-    return PerceptionResult(objects, cloud, [h.indices for h in hyps], timings)
+    return PerceptionResult(objects, cloud, kept, timings)
+
+
+def _lowest_point_m(h: Hypothesis) -> float:
+    """Height of the fitted mesh's lowest point above the table (negative: below it)."""
+    T = h.fit.T_world_object
+    return float((get_class(h.class_index).mesh.vertices @ T[2, :3] + T[2, 3]).min())
 
 
 def _classify(

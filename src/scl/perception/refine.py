@@ -19,6 +19,21 @@ wrong:
    lying cuboid is a perfect cube, so a split cuboid would otherwise stay a cube and a shifted
    cuboid). Repeat from 1.
 
+**Colour seams** (:func:`colour_split`): two blocks of different colour that one fit explains
+(two stacked cubes are one upright cuboid to the mesh) show as two colour regions in its
+points. A fit whose points fall into two chromaticities, each a large and spatially coherent
+part, is replaced by fits of the two parts when both fit; and two proposals of clearly
+different colour are never merged. Blocks of one colour (or a mono-coloured set) give no seam:
+geometry alone decides there.
+
+Each round starts with **support** (:func:`settle_unsupported`): a block rests on the table or
+on another block. An upright cylinder or cuboid whose top is hidden under the block above and
+whose foot is hidden by the table slides along its axis at no cost to the fit, and a segment
+that holds a bit of the block above pulls it up by millimetres to centimetres; the fit then
+floats with nothing under its foot. Such a fit is lowered onto the highest support below it
+(the table, another block's top, or seen points) when the lowered pose explains nearly as
+many points no other block explains; what it let go of becomes a leftover in the same round.
+
 The result is a list of :class:`Hypothesis` with final point sets, classes and poses.
 """
 
@@ -31,6 +46,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from scl.core.geometry import Pose
 from scl.objects.catalog import get_class
 from scl.perception.fusion import FusedCloud
 from scl.perception.pose import (
@@ -61,6 +77,17 @@ class RefineConfig:
             the union and its class be at least this probable there (two stacked cubes look
             like a cuboid; their colour and shape cues say "cube", so they stay two).
         max_merge_tests: bound on merge tests per round (each costs a classification + fit).
+        colour_min_share, colour_min_separation, colour_min_contrast, colour_min_coherence:
+            a colour seam needs two chromaticity clusters each holding this share of the
+            points, their means this far apart (chromaticity units), this many within-cluster
+            RMS apart, and this share of each point's spatial neighbours in its own cluster.
+        colour_min_inliers: each part's fit must explain this share of its points.
+        support_tolerance_m: a foot this close to the table or to another block's top rests
+            on it.
+        support_max_drop_m: an unsupported fit is lowered by at most this much.
+        support_min_points: seen points under a foot (inside its footprint) that support it.
+        support_keep_share: the lowered pose must explain at least this share of the points
+            only the raised one explained.
     """
 
     rounds: int = 2
@@ -75,6 +102,15 @@ class RefineConfig:
     merge_min_inliers: float = 0.95
     merge_min_probability: float = 0.2
     max_merge_tests: int = 6
+    colour_min_share: float = 0.2
+    colour_min_separation: float = 0.08
+    colour_min_contrast: float = 6.0
+    colour_min_coherence: float = 0.9
+    colour_min_inliers: float = 0.8
+    support_tolerance_m: float = 0.003
+    support_max_drop_m: float = 0.035
+    support_min_points: int = 15
+    support_keep_share: float = 0.8
 
 
 @dataclass(frozen=True)
@@ -193,6 +229,8 @@ def _merge_splits(
         if a in used or b in used:
             continue
         ha, hb = hyps[a], hyps[b]
+        if _distinct_colours(cloud, ha, hb, cfg):
+            continue
         d, _ = cKDTree(cloud.points_world[ha.indices]).query(
             cloud.points_world[hb.indices], distance_upper_bound=cfg.merge_touch_m
         )
@@ -218,6 +256,186 @@ def _merge_splits(
     return [h for k, h in enumerate(hyps) if k not in used] + merged
 
 
+def chromaticity(colors: NDArray[np.uint8]) -> NDArray[np.float64]:
+    """``(r, g) / (r + g + b)`` of each colour (N, 2): a block's hue and saturation without
+    the brightness that shading changes from face to face."""
+    c = np.asarray(colors, dtype=np.float64) + 1.0
+    return c[:, :2] / c.sum(axis=1, keepdims=True)
+
+
+@dataclass(frozen=True)
+class ColourSeam:
+    """Two colour regions of one point set: ``labels`` (N,) 0/1 per point, the clusters'
+    mean chromaticities and their separation measures."""
+
+    labels: NDArray[np.intp]
+    means: NDArray[np.float64]
+    minor_share: float
+    separation: float
+    contrast: float
+    coherence: float
+
+
+def colour_seam(
+    points_world: NDArray[np.float64], colors: NDArray[np.uint8], knn: int = 8
+) -> ColourSeam:
+    """The best two-colour split of a point set (2-means on chromaticity, started from the
+    two most distinct colours; deterministic) and how clearly it separates."""
+    x = chromaticity(colors)
+    first = x[np.argmax(np.linalg.norm(x - np.median(x, axis=0), axis=1))]
+    means = np.stack([first, x[np.argmax(np.linalg.norm(x - first, axis=1))]])
+    labels = np.zeros(len(x), dtype=np.intp)
+    for _ in range(15):
+        labels = np.argmin(np.linalg.norm(x[:, None, :] - means[None], axis=2), axis=1)
+        for j in range(2):
+            if np.any(labels == j):
+                means[j] = x[labels == j].mean(axis=0)
+    counts = np.bincount(labels, minlength=2)
+    within = float(np.sqrt(np.mean(np.sum((x - means[labels]) ** 2, axis=1))))
+    separation = float(np.linalg.norm(means[0] - means[1]))
+    k = min(knn + 1, len(x))
+    _, nn = cKDTree(points_world).query(points_world, k=k)
+    nn = nn.reshape(len(x), k)
+    coherence = float(np.mean(labels[nn[:, 1:]] == labels[:, None])) if k > 1 else 1.0
+    return ColourSeam(
+        labels,
+        means,
+        float(counts.min() / max(len(x), 1)),
+        separation,
+        separation / max(within, 1e-9),
+        coherence,
+    )
+
+
+def _seam_is_clear(seam: ColourSeam, cfg: RefineConfig) -> bool:
+    return (
+        seam.minor_share >= cfg.colour_min_share
+        and seam.separation >= cfg.colour_min_separation
+        and seam.contrast >= cfg.colour_min_contrast
+        and seam.coherence >= cfg.colour_min_coherence
+    )
+
+
+def colour_split(
+    cloud: FusedCloud, hyps: list[Hypothesis], fit_new: FitFn, cfg: RefineConfig
+) -> tuple[list[Hypothesis], bool]:
+    """Replace fits whose points show a clear colour seam by fits of the two parts (see the
+    module docstring); ``(hypotheses, whether any split)``."""
+    out: list[Hypothesis] = []
+    split = False
+    for h in hyps:
+        if len(h.indices) < 2 * cfg.leftover_min_points:
+            out.append(h)
+            continue
+        seam = colour_seam(cloud.points_world[h.indices], cloud.colors[h.indices])
+        parts = None
+        if _seam_is_clear(seam, cfg):
+            parts = [fit_new(h.indices[seam.labels == j], None) for j in (0, 1)]
+            if any(p is None or p.fit.inlier_fraction < cfg.colour_min_inliers for p in parts):
+                parts = None
+        if parts is None:
+            out.append(h)
+        else:
+            out.extend(parts)
+            split = True
+    return out, split
+
+
+def _distinct_colours(cloud: FusedCloud, a: Hypothesis, b: Hypothesis, cfg: RefineConfig) -> bool:
+    """Whether two proposals' median chromaticities are a clear seam apart."""
+    ca = np.median(chromaticity(cloud.colors[a.indices]), axis=0)
+    cb = np.median(chromaticity(cloud.colors[b.indices]), axis=0)
+    return float(np.linalg.norm(ca - cb)) >= cfg.colour_min_separation
+
+
+@dataclass(frozen=True)
+class _Extent:
+    """A fit's world-frame bounds: the lowest and highest point of its mesh and its
+    horizontal bounding box ``(x_min, y_min, x_max, y_max)``."""
+
+    bottom_m: float
+    top_m: float
+    box_xy: NDArray[np.float64]
+
+    @staticmethod
+    def of(h: Hypothesis) -> _Extent:
+        T = h.fit.T_world_object
+        v = get_class(h.class_index).mesh.vertices @ T[:3, :3].T + T[:3, 3]
+        box = np.concatenate([v[:, :2].min(axis=0), v[:, :2].max(axis=0)])
+        return _Extent(float(v[:, 2].min()), float(v[:, 2].max()), box)
+
+    def overlaps(self, other: _Extent, margin_m: float) -> bool:
+        lo = np.maximum(self.box_xy[:2], other.box_xy[:2])
+        hi = np.minimum(self.box_xy[2:], other.box_xy[2:])
+        return bool(np.all(hi - lo >= margin_m))
+
+
+def _supported(
+    k: int, extents: list[_Extent], cloud: FusedCloud, own: NDArray[np.intp], cfg: RefineConfig
+) -> bool:
+    """Whether fit ``k``'s foot rests on something: the table, another fit's top, or seen
+    points (not its own) inside its footprint just under its foot."""
+    e = extents[k]
+    tol = cfg.support_tolerance_m
+    if e.bottom_m <= tol:
+        return True
+    for j, other in enumerate(extents):
+        if j != k and abs(other.top_m - e.bottom_m) <= tol and e.overlaps(other, 0.004):
+            return True
+    inner = e.box_xy + np.array([0.005, 0.005, -0.005, -0.005])
+    p = cloud.points_world
+    under = (
+        (p[:, 0] >= inner[0])
+        & (p[:, 0] <= inner[2])
+        & (p[:, 1] >= inner[1])
+        & (p[:, 1] <= inner[3])
+        & (p[:, 2] >= e.bottom_m - 0.005)
+        & (p[:, 2] <= e.bottom_m + 0.0015)
+    )
+    under[own] = False
+    return int(np.count_nonzero(under)) >= cfg.support_min_points
+
+
+def settle_unsupported(
+    cloud: FusedCloud, hyps: list[Hypothesis], cfg: RefineConfig, tree: cKDTree
+) -> tuple[list[Hypothesis], bool]:
+    """Lower fits that float with nothing under their foot onto the highest support below
+    (see the module docstring); ``(hypotheses, whether any moved)``."""
+    if not hyps:
+        return hyps, False
+    sets, _ = explained_sets(cloud, hyps, cfg.ownership_m, tree)
+    count = np.zeros(len(cloud), dtype=np.int32)
+    for idx in sets:
+        count[idx] += 1
+    extents = [_Extent.of(h) for h in hyps]
+    out = list(hyps)
+    moved = False
+    for k, h in enumerate(hyps):
+        e = extents[k]
+        if _supported(k, extents, cloud, sets[k], cfg):
+            continue
+        others = count.copy()
+        others[sets[k]] -= 1
+        novel = int(np.count_nonzero(others[sets[k]] == 0))
+        heights = [0.0] + [
+            o.top_m for j, o in enumerate(extents) if j != k and e.overlaps(o, 0.004)
+        ]
+        below = sorted(
+            (z for z in heights if e.bottom_m - cfg.support_max_drop_m <= z < e.bottom_m),
+            reverse=True,
+        )
+        for z in below:
+            position = h.fit.pose.position_array - np.array([0.0, 0.0, e.bottom_m - z])
+            pose = Pose.from_arrays(position, h.fit.pose.orientation_array)
+            lowered = replace(h, fit=replace(h.fit, T_world_object=pose.as_matrix(), pose=pose))
+            (idx,), _ = explained_sets(cloud, [lowered], cfg.ownership_m, tree)
+            if np.count_nonzero(others[idx] == 0) >= cfg.support_keep_share * novel:
+                out[k] = lowered
+                moved = True
+                break
+    return out, moved
+
+
 def refine_instances(
     cloud: FusedCloud,
     hyps: list[Hypothesis],
@@ -232,6 +450,7 @@ def refine_instances(
         return []
     tree = cKDTree(cloud.points_world)
     for _ in range(cfg.rounds):
+        hyps, lowered = settle_unsupported(cloud, hyps, cfg, tree)
         before = len(hyps)
         hyps, owner = _own(cloud, hyps, cfg, tree)
         suppressed = len(hyps) < before
@@ -270,12 +489,14 @@ def refine_instances(
                 iterations=cfg.refit_iterations,
             )
             kept.append(replace(h, indices=idx, fit=fit))
-        hyps = kept + new
+        hyps, seams = colour_split(cloud, kept, fit_new, cfg)
+        hyps = hyps + new
         merged = _merge_splits(cloud, hyps, fit_new, cfg)
         if merged is not None:
             hyps = merged
-        if not (new or changed or suppressed or merged is not None):
+        if not (new or changed or suppressed or lowered or seams or merged is not None):
             break
+    hyps, _ = settle_unsupported(cloud, hyps, cfg, tree)  # the last refit may float again
     return finalize_ownership(cloud, hyps, cfg, tree)
 
 

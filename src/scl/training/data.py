@@ -52,6 +52,24 @@ def noise_rng(seed: int, index: int, which: str) -> np.random.Generator:
     return np.random.default_rng([seed, index, 0 if which == "target" else 1])
 
 
+def sensed_observation(
+    obs: Observation, sensors: str, seed: int, index: int, which: str
+) -> Observation:
+    """A stored clean render of dataset index ``index`` as the ``sensors`` preset
+    (:data:`scl.sim.sensors.SENSOR_PRESETS`) sees it: the preset's noise from the stream
+    :func:`noise_rng` and, where the preset has one, its calibration error (the frames carry
+    the cameras as calibrated, not as rendered; both observations of an index share the
+    cameras). Instance masks are kept."""
+    from scl.sim.sensors import Calibration, sensor_preset
+    from scl.sim.world import calibrated
+
+    preset = sensor_preset(sensors)
+    calibration = Calibration(preset.calibration, int(seed) * 1_000_003 + int(index))
+    return calibrated(
+        noisy_observation(obs, noise_rng(seed, index, which), preset.noise), calibration
+    )
+
+
 @dataclass(frozen=True)
 class LabelledCloud:
     """One fused scene cloud with ground truth.
@@ -93,11 +111,6 @@ def labelled_clouds(
     stored clean renders and, where it has one, its calibration error (the clouds are fused
     with the cameras as calibrated, not as rendered)."""
     from scl.data.storage import DatasetPaths, read_record
-    from scl.sim.sensors import Calibration, sensor_preset
-    from scl.sim.world import calibrated
-
-    preset = sensor_preset(sensors)
-    calibration = Calibration(preset.calibration, int(seed) * 1_000_003 + int(index))
 
     rec = read_record(DatasetPaths(Path(data_dir)), index)
     out = []
@@ -107,9 +120,7 @@ def labelled_clouds(
     ):
         if obs is None or scene is None:
             continue
-        noisy = calibrated(
-            noisy_observation(obs, noise_rng(seed, index, which), preset.noise), calibration
-        )
+        noisy = sensed_observation(obs, sensors, seed, index, which)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)
             cloud: FusedCloud = fuse_observation(noisy, fusion)

@@ -1,8 +1,8 @@
 """Held-out evaluation of every perception stage (``scl evaluate-perception``).
 
 For each dataset index, the stored clean renders of the target and the initial scene get the
-default sensor noise (``DepthNoise.default()``, its own seeded stream, never the training one),
-are perceived from the images alone and compared with the simulator's ground truth:
+noise and calibration error of a sensor preset (default ``realistic``, :data:`scl.sim.sensors.
+SENSOR_PRESETS`; its own seeded stream, never the training one), are perceived from the images alone and compared with the simulator's ground truth:
 
 - **instance recovery**: a ground-truth object (one with fused points) is recovered when a
   predicted instance overlaps its points with IoU ≥ 0.5; predicted instances matching no object
@@ -249,10 +249,11 @@ def evaluate_perception(
     noise_seed: int = EVAL_NOISE_SEED,
     config: PerceptionConfig | None = None,
     progress: bool = True,
+    sensors: str = "realistic",
 ) -> dict[str, Any]:
     """Run perception on every index of ``data_dir`` and summarise (see the module docstring)."""
     from scl.data.storage import DatasetPaths, read_record
-    from scl.training.data import noise_rng, noisy_observation
+    from scl.training.data import sensed_observation
 
     paths = DatasetPaths(Path(data_dir))
     indices = sorted(int(p.stem) for p in (Path(data_dir) / "scenes").glob("*.json"))
@@ -302,7 +303,7 @@ def evaluate_perception(
         ):
             if obs is None or scene is None:
                 continue
-            noisy = noisy_observation(obs, noise_rng(noise_seed, index, which))
+            noisy = sensed_observation(obs, sensors, noise_seed, index, which)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", UserWarning)
                 result = perceive_detailed(noisy, models, config, oracle=oracle, scene=scene)
@@ -336,7 +337,7 @@ def evaluate_perception(
         "scenes": n,
         "observations": observations,
         "oracle": oracle,
-        "noise": "DepthNoise.default()",
+        "sensors": sensors,
         "noise_seed": noise_seed,
         "instance_recovery_iou50": acc["recovered"] / max(acc["objects_seen"], 1),
         "objects_seen": acc["objects_seen"],
@@ -382,6 +383,7 @@ def evaluate_perception(
 def add_evaluate_parser(sub) -> None:
     """Register ``evaluate-perception`` on the ``scl`` sub-command parser."""
     from scl.core.arguments import positive_int
+    from scl.sim.sensors import DEFAULT_PRESET, SENSOR_PRESETS
 
     ev = sub.add_parser(
         "evaluate-perception",
@@ -392,6 +394,12 @@ def add_evaluate_parser(sub) -> None:
     ev.add_argument("--limit", type=positive_int, default=None, help="first N scenes only")
     ev.add_argument("--oracle", choices=("none", "masks", "classes", "full"), default="none")
     ev.add_argument("--noise-seed", type=int, default=EVAL_NOISE_SEED)
+    ev.add_argument(
+        "--sensors",
+        choices=tuple(SENSOR_PRESETS),
+        default=DEFAULT_PRESET,
+        help="sensor preset the stored renders are seen through (default: realistic)",
+    )
     ev.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads")
     ev.add_argument(
         "--no-refine", action="store_true", help="ablation: keep the segmenter's instances"
@@ -422,6 +430,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
         noise_seed=args.noise_seed,
         config=config,
         progress=not args.json,
+        sensors=args.sensors,
     )
     summary["command"] = "scl " + " ".join(sys.argv[1:]) if sys.argv[1:] else None
     summary["refine"] = not args.no_refine

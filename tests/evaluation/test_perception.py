@@ -46,6 +46,7 @@ def test_evaluate_perception_reports_every_figure(tmp_path, capsys):
     s = json.loads(capsys.readouterr().out)
     assert s == json.loads(out.read_text())
     assert s["observations"] == 2 and s["oracle"] == "classes"
+    assert s["sensors"] == "realistic"  # the default: stereo noise and calibration error
     assert s["instance_recovery_iou50"] == 1.0 and s["classification_accuracy"] == 1.0
     assert s["position_error_m"]["p95"] < 0.005
     assert s["orientation_error_sym"]["p95"] < 0.05
