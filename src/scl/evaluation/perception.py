@@ -1,8 +1,9 @@
 """Held-out evaluation of every perception stage (``scl evaluate-perception``).
 
 For each dataset index, the stored clean renders of the target and the initial scene get the
-noise and calibration error of a sensor preset (default ``realistic``, :data:`scl.sim.sensors.
-SENSOR_PRESETS`; its own seeded stream, never the training one), are perceived from the images alone and compared with the simulator's ground truth:
+noise and calibration error of a sensor preset (default ``realistic``,
+:data:`scl.sim.sensors.SENSOR_PRESETS`; its own seeded stream, never the training one), are
+perceived from the images alone and compared with the simulator's ground truth:
 
 - **instance recovery**: a ground-truth object (one with fused points) is recovered when a
   predicted instance overlaps its points with IoU ≥ 0.5; predicted instances matching no object
