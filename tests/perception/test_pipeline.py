@@ -94,26 +94,19 @@ def test_nan_depth_is_tolerated(scene_and_obs):
 
 
 def test_shipped_weights_perceive_the_small_scene(scene_and_obs):
-    """Every block is found; the free-standing ones with their class and pose. The column of
-    a cube on an upright cuboid (objects 1 on 0) is found as two blocks at its place, but
-    which is which is not asserted: the weights since issue 19 learnt on random colours, and
-    from geometry alone they read this column as a cuboid on a cube (docs/perception.md,
-    "Known failures"); the weights before read it right by the class colours."""
+    """Every block is found with its class and pose, the column of a cube on an upright
+    cuboid (objects 1 on 0) included: from geometry alone the column reads as a cuboid on a
+    cube as well, and the seam between the blocks' colours decides (docs/perception.md,
+    "Colour seams and support")."""
     scene, obs = scene_and_obs
     objects = perceive(obs, PerceptionModels.load())
     found = {}
     for o in objects:
         found.setdefault(o.source_object_id, o)
     assert len(objects) == len(scene.objects)
-    column = {a for pair in scene.dependencies for a in pair}
-    for oid in column:
-        xy = found[oid].pose.position_array[:2] - scene.object(oid).pose.position_array[:2]
-        assert np.linalg.norm(xy) < 0.004
     for obj in scene.objects:
-        if obj.id in column:
-            continue
         det = found[obj.id]
-        assert det.class_index == obj.class_index
+        assert det.class_index == obj.class_index, obj.shape
         assert np.linalg.norm(det.pose.position_array - obj.pose.position_array) < 0.004
         err = symmetric_orientation_error(
             obj.shape, det.pose.orientation_array, obj.pose.orientation_array
