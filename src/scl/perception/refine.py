@@ -104,7 +104,7 @@ class RefineConfig:
     max_merge_tests: int = 6
     colour_min_share: float = 0.2
     colour_min_separation: float = 0.08
-    colour_min_contrast: float = 6.0
+    colour_min_contrast: float = 3.0
     colour_min_coherence: float = 0.9
     colour_min_inliers: float = 0.8
     support_tolerance_m: float = 0.003
