@@ -467,6 +467,41 @@ def _detected(index, cloud, idx, cls, p, p_cls, emb, pose, conf, fit, centre, so
     )
 
 
+def refit_as(
+    result: PerceptionResult,
+    observation: Observation,
+    k: int,
+    class_index: int,
+    config: PerceptionConfig | None = None,
+) -> DetectedObject:
+    """Detection ``k`` of ``result`` fitted again as class ``class_index`` on the same points
+    (its probabilities and embedding kept; the fit's score says how well the class explains
+    them)."""
+    cfg = config or PerceptionConfig()
+    det = result.objects[k]
+    idx = result.segments[k]
+    views = DepthView.from_observation(observation)
+    h = _fit_hypothesis(
+        result.cloud,
+        idx,
+        det.class_probabilities,
+        det.center_world,
+        views,
+        cfg,
+        cfg.seed + 1000 + k,
+        classes=[class_index],
+    )
+    conf = float(np.clip(det.class_probabilities[class_index], 0, 1) * np.clip(h.fit.score, 0, 1))
+    return replace(
+        det,
+        class_index=class_index,
+        pose=h.fit.pose,
+        T_world_object=h.fit.pose.as_matrix(),
+        confidence=conf,
+        pose_fit=h.fit,
+    )
+
+
 def perceive(
     observation: Observation,
     models: PerceptionModels,
