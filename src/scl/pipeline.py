@@ -73,7 +73,6 @@ this much below its own fit's."""
 
 def classes_from_inventory(
     target: PerceptionResult,
-    observation: Observation,
     inventory: list[DetectedObject],
     config: PerceptionConfig | None = None,
 ) -> list[DetectedObject]:
@@ -88,7 +87,7 @@ def classes_from_inventory(
     )
     for proposal in proposals:
         own = objects[proposal.index]
-        alt = refit_as(target, observation, proposal.index, proposal.class_index, config)
+        alt = refit_as(target, proposal.index, proposal.class_index, config)
         if own.pose_fit is None or alt.pose_fit is None:
             continue
         if alt.pose_fit.score >= own.pose_fit.score - INVENTORY_FIT_SLACK:
@@ -146,7 +145,7 @@ def plan_from_observations(
     target_result = _perceive(target_observation, models.perception, config)
     initial_result = _perceive(initial_observation, models.perception, config)
     initials = initial_result.objects
-    targets = classes_from_inventory(target_result, target_observation, initials, config)
+    targets = classes_from_inventory(target_result, initials, config)
     for name, found, obs in (
         ("target", targets, target_observation),
         ("initial", initials, initial_observation),

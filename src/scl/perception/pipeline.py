@@ -33,7 +33,12 @@ from scl.models.io import load_model, shipped_weights_dir
 from scl.models.pointnet2 import PointNet2Classifier, PointNet2Segmenter, normalize_to_unit_ball
 from scl.objects.catalog import get_class
 from scl.perception.errors import PerceptionError
-from scl.perception.fusion import FusedCloud, FusionConfig, fuse_observation
+from scl.perception.fusion import (
+    FusedCloud,
+    FusionConfig,
+    fuse_observation,
+    validate_observation,
+)
 from scl.perception.pose import DepthView, PoseConfig, PoseEstimate, estimate_pose
 from scl.perception.refine import (
     Hypothesis,
@@ -46,6 +51,7 @@ from scl.perception.segmentation import (
     SegmentationOutput,
     segment_cloud_detailed,
 )
+from scl.perception.selfcal import SelfCalibrationConfig, table_calibrated
 
 OracleMode = Literal["none", "masks", "classes", "full"]
 
@@ -89,6 +95,8 @@ class PerceptionConfig:
     """Knobs of :func:`perceive` (each stage has its own config).
 
     Attributes:
+        self_calibration: every camera's pose corrected against the table before fusion
+            (:mod:`scl.perception.selfcal`); ``None`` trusts the calibration as given.
         classifier_points: points per object fed to the classifier (sampled, seeded).
         candidate_probability: classes at least this probable are fitted when the top class is
             not certain (at most ``max_candidates``).
@@ -108,6 +116,7 @@ class PerceptionConfig:
     """
 
     fusion: FusionConfig = field(default_factory=FusionConfig)
+    self_calibration: SelfCalibrationConfig | None = field(default_factory=SelfCalibrationConfig)
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
     pose: PoseConfig = field(default_factory=PoseConfig)
     classifier_points: int = 512
@@ -151,12 +160,15 @@ class PerceptionModels:
 
 @dataclass(frozen=True)
 class PerceptionResult:
-    """Detected objects with the fused cloud they came from and per-stage seconds."""
+    """Detected objects with the fused cloud they came from, their point indices into it
+    (``segments``, one per object), per-stage seconds, and the cameras as perception used
+    them (``views``: after self-calibration)."""
 
     objects: list[DetectedObject]
     cloud: FusedCloud
     segments: list[NDArray[np.intp]]
     timings_s: dict[str, float]
+    views: tuple[DepthView, ...] = ()
 
 
 @torch.no_grad()
@@ -220,6 +232,9 @@ def perceive_detailed(
         raise PerceptionError("perception needs a classifier (or oracle='classes'/'full')")
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
+    if cfg.self_calibration is not None:
+        validate_observation(observation)  # a malformed one fails here with its own message
+        observation = table_calibrated(observation, cfg.self_calibration)
     cloud = fuse_observation(observation, cfg.fusion)
     timings["fusion"] = time.perf_counter() - t0
     if len(cloud) == 0:
@@ -281,7 +296,7 @@ def perceive_detailed(
             )
         timings["pose"] = time.perf_counter() - t3
         timings["total"] = time.perf_counter() - t0
-        return PerceptionResult(objects, cloud, segments, timings)
+        return PerceptionResult(objects, cloud, segments, timings, views)
 
     hyps = [
         _fit_hypothesis(cloud, idx, probs[k], centres[k], views, cfg, cfg.seed + k)
@@ -353,7 +368,7 @@ def perceive_detailed(
     timings["total"] = time.perf_counter() - t0
     if not objects:
         warnings.warn("perception found no objects in the observation", UserWarning, stacklevel=2)
-    return PerceptionResult(objects, cloud, kept, timings)
+    return PerceptionResult(objects, cloud, kept, timings, views)
 
 
 def _lowest_point_m(h: Hypothesis) -> float:
@@ -469,24 +484,22 @@ def _detected(index, cloud, idx, cls, p, p_cls, emb, pose, conf, fit, centre, so
 
 def refit_as(
     result: PerceptionResult,
-    observation: Observation,
     k: int,
     class_index: int,
     config: PerceptionConfig | None = None,
 ) -> DetectedObject:
     """Detection ``k`` of ``result`` fitted again as class ``class_index`` on the same points
-    (its probabilities and embedding kept; the fit's score says how well the class explains
-    them)."""
+    with the same cameras (its probabilities and embedding kept; the fit's score says how well
+    the class explains them)."""
     cfg = config or PerceptionConfig()
     det = result.objects[k]
     idx = result.segments[k]
-    views = DepthView.from_observation(observation)
     h = _fit_hypothesis(
         result.cloud,
         idx,
         det.class_probabilities,
         det.center_world,
-        views,
+        result.views,
         cfg,
         cfg.seed + 1000 + k,
         classes=[class_index],
