@@ -454,3 +454,49 @@ def test_bad_plans_are_rejected_before_motion(stack_pair) -> None:
     out_of_order = replace(plan, steps=swapped)  # against the plan's own dependencies
     with pytest.raises(ExecutionError, match="dependency order"):
         execute_plan(out_of_order, initial, target)
+
+
+class _AnchoredMisreading:
+    """The simulator's poses, except one object, read at one wrong place whenever it stands
+    within 3 cm of it (as a fit that the neighbours pull aside reads a block the same way
+    wherever it stands among them)."""
+
+    def __init__(self, object_id: int, reading: Pose) -> None:
+        self.inner = OracleObserver()
+        self.object_id, self.reading = object_id, reading
+        self.calls = 0
+
+    def expect(self, object_id, pose) -> None:
+        pass
+
+    def observe(self, cell):
+        self.calls += 1
+        sighting = self.inner.observe(cell)
+        true = sighting.poses[self.object_id].position_array
+        if np.linalg.norm(true - self.reading.position_array) > 0.03:
+            return sighting
+        return replace(sighting, poses={**sighting.poses, self.object_id: self.reading})
+
+
+def test_a_correction_that_changes_nothing_is_not_repeated(stack_pair) -> None:
+    """The top cube is read 9 mm off its goal whatever happens. Each correction picks it where
+    it is read, so it moves the true cube 9 mm the other way: corrected again and again, it
+    would end up off the cube below. The first correction changes nothing the cameras see, so
+    the cube is left as it stands, 9 mm off: in place."""
+    target, initial = stack_pair
+    goal = target.object(1).pose
+    misread = Pose.from_arrays(
+        goal.position_array + np.array([0.009, 0.0, 0.0]), goal.orientation_array
+    )
+    result = execute_plan(
+        ground_truth_plan(target, initial),
+        initial,
+        target,
+        ExecutorConfig(closed_loop=True),
+        observer=_AnchoredMisreading(1, misread),
+    )
+    assert result.count("correction") == 1, "\n".join(result.events)
+    assert any("left as it stands" in e for e in result.events)
+    assert result.success, result.events
+    top = next(o for o in result.objects if o.target_object == 1)
+    assert 0.006 < top.position_error < 0.01  # moved by the one correction, still in place

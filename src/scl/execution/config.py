@@ -139,6 +139,12 @@ class ExecutorConfig:
     """Closed loop: re-place an object when its error exceeds this share of the contract's
     in-place thresholds (so later drift keeps it in place)."""
     max_corrections_per_object: int = 3
+    unchanged_position_m: float = 0.003
+    unchanged_orientation: float = 0.02
+    """Closed loop: an object seen off its goal, after a correction, by the same offset (within
+    these) as before it is left as it stands: the correction changed nothing the cameras can
+    see, so the difference lies between their reading and the goal, and trying again would
+    only disturb its neighbours. It is corrected again once it is seen otherwise."""
     max_no_route_retries: int = 4
     max_actions_per_object: float = 6.0
     """Episode action cap: ``ceil(max_actions_per_object × N) + 4`` legs (checked before every

@@ -75,7 +75,7 @@ from scl.execution.observer import Observer
 from scl.execution.order import descent_blockers, place_first, release_blockers
 from scl.execution.pick_place import PickPlaceMixin
 from scl.execution.planning_scene import Held, PlanningScene
-from scl.execution.recovery import RecoveryMixin
+from scl.execution.recovery import Discrepancy, RecoveryMixin
 from scl.execution.regrasp import RouteFinder
 from scl.execution.rest import RestProbe
 from scl.execution.result import (
@@ -201,6 +201,12 @@ class Episode(PickPlaceMixin, TwoArmMixin, RecoveryMixin):
         only once out of the contract's in-place thresholds."""
         self.last_resort: set[int] = set()
         """Closed loop: objects whose route search now keeps ``last_resort_margins``."""
+        self.corrected_from: dict[int, Discrepancy] = {}
+        """Closed loop: object → how far off the cameras saw it when its last correction was
+        queued."""
+        self.futile: dict[int, Discrepancy] = {}
+        """Closed loop: objects a correction did not change (seen as far off the same way
+        after it as before): left as they stand while the cameras keep seeing them so."""
         self.retry_after: dict[int, int] = {}
         """Object without a route → the number of actions after which it is tried again."""
         self.pushes: dict[int, int] = {oid: 0 for oid in self.goal}

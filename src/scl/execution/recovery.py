@@ -11,11 +11,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Generator
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from scl.core.geometry import Pose
+from scl.execution.config import ExecutorConfig
 from scl.execution.legs import (
     Heights,
     LegPlan,
@@ -36,6 +37,27 @@ from scl.execution.result import (
     object_errors,
 )
 from scl.execution.tasks import LegOutcome
+
+
+@dataclass(frozen=True)
+class Discrepancy:
+    """How far off its goal the cameras saw a placed object: the position offset (world, m)
+    and the symmetry-aware orientation error."""
+
+    offset_m: tuple[float, float, float]
+    orientation_error_sym: float
+
+    @staticmethod
+    def of(seen: Pose, goal: Pose, orientation_error_sym: float) -> Discrepancy:
+        d = seen.position_array - goal.position_array
+        return Discrepancy((float(d[0]), float(d[1]), float(d[2])), orientation_error_sym)
+
+    def same_as(self, other: Discrepancy, cfg: ExecutorConfig) -> bool:
+        """Whether the two sightings are the same discrepancy (within the config's
+        ``unchanged_*`` tolerances): a correction in between changed nothing."""
+        shift = float(np.linalg.norm(np.subtract(self.offset_m, other.offset_m)))
+        turn = abs(self.orientation_error_sym - other.orientation_error_sym)
+        return shift <= cfg.unchanged_position_m and turn <= cfg.unchanged_orientation
 
 
 class RecoveryMixin:
@@ -363,6 +385,22 @@ class RecoveryMixin:
                 self.left_as_is.discard(oid)
             dp, _, ds, _ = object_errors(self.shapes[oid], self.belief[oid], self.goal[oid])
             if dp > frac * IN_PLACE_POSITION_M or ds > frac * IN_PLACE_ORIENTATION:
+                seen = Discrepancy.of(self.belief[oid], self.goal[oid], ds)
+                if oid in self.futile and seen.same_as(self.futile[oid], self.cfg):
+                    continue  # still as it was left
+                before = self.corrected_from.get(oid)
+                if before is not None and seen.same_as(before, self.cfg):
+                    # Re-placing it changed nothing the cameras can see: the difference lies
+                    # between what they read and the goal (a misread block, or a goal that
+                    # cannot be met), and another try would only disturb its neighbours.
+                    self.futile[oid] = seen
+                    self.events.append(
+                        f"t={self._now_s():.2f}s object {oid} off by {1000 * dp:.1f} mm / "
+                        f"{ds:.3f} as before its correction: left as it stands"
+                    )
+                    continue
+                self.futile.pop(oid, None)
+                self.corrected_from[oid] = seen
                 self.retries[oid] += 1
                 self.events.append(
                     f"t={self._now_s():.2f}s object {oid} off by {1000 * dp:.1f} mm / {ds:.3f}: "
