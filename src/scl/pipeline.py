@@ -1,10 +1,12 @@
-"""The learned method end to end on two observations: perception → correspondence → dependency
-graph → plan.
+"""The learned method end to end on two observations: perception → classes against the
+inventory → correspondence → dependency graph → plan.
 
 :func:`plan_from_observations` perceives the target and the initial scene from RGB-D only,
-pairs initial with target objects (per-class Hungarian assignment, minimal rotation), predicts
-the dependency graph of the target objects and writes the plan in perception's own ids (the
-detection indices, CONTRACT.md §5), with every step's perceived class. Nothing here reads a
+reconciles the target's classes with the blocks seen in the initial scene
+(:func:`classes_from_inventory`), pairs initial with target objects (per-class Hungarian
+assignment, minimal rotation), predicts the dependency graph of the target objects and writes
+the plan in perception's own ids (the detection indices, CONTRACT.md §5), with every step's
+perceived class. Nothing here reads a
 scene file: when the scenes came as files, the scorer matches the built blocks to them after
 the episode (:func:`scl.sim.episode.score`).
 """
