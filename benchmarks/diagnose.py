@@ -21,7 +21,7 @@ held-out one (``docs/held-out.md``); it refuses ``heldout``.
 
 Usage::
 
-    .venv/bin/python benchmarks/diagnose.py --scenes 6 --seed 7 --execute --out /tmp/diag.json
+    .venv/bin/python benchmarks/diagnose.py --scenes 6 --seed 7 --execute --out diagnose.json
 """
 
 from __future__ import annotations
