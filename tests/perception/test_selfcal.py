@@ -9,14 +9,12 @@ import numpy as np
 
 from scl.core.geometry import Pose, quat_from_axis_angle
 from scl.core.observation import Observation
-from scl.perception.fusion import FusionConfig, _FrameRays, fit_table_plane
+from scl.perception.fusion import FusionConfig, fit_table_plane, table_band_points
 from scl.perception.selfcal import table_calibrated, table_correction
 
 
 def _table_plane(frame):
-    rays = _FrameRays(frame, 2.0)
-    band = np.flatnonzero(np.abs(rays.z_world) < 0.008)
-    pts = rays.points(band[::5]).points_world
+    pts = table_band_points(frame, 0.008, 20000)
     return fit_table_plane(pts, FusionConfig(table_search_m=0.008))
 
 

@@ -70,6 +70,15 @@ class SceneRecord:
     initial_observation: Observation | None
     stats: dict[str, Any]
 
+    def observed(self) -> list[tuple[str, SceneSpec, Observation]]:
+        """``(which, scene, observation)`` of the target, then the initial scene, for each one
+        stored with its renders (``which``: ``"target"`` or ``"initial"``)."""
+        pairs = (
+            ("target", self.target, self.target_observation),
+            ("initial", self.initial, self.initial_observation),
+        )
+        return [(w, s, o) for w, s, o in pairs if s is not None and o is not None]
+
 
 _COMPRESSION = {"compression": "gzip", "compression_opts": 4, "shuffle": True, "fletcher32": True}
 

@@ -298,12 +298,7 @@ def evaluate_perception(
     for index in indices:
         rec = read_record(paths, index)
         dets: dict[str, tuple[dict[int, DetectedObject], list[DetectedObject]]] = {}
-        for which, scene, obs in (
-            ("target", rec.target, rec.target_observation),
-            ("initial", rec.initial, rec.initial_observation),
-        ):
-            if obs is None or scene is None:
-                continue
+        for which, scene, obs in rec.observed():
             noisy = sensed_observation(obs, sensors, noise_seed, index, which)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", UserWarning)

@@ -225,6 +225,20 @@ class _FrameRays:
         return _FramePoints(points_world, to_camera, colors, ids)
 
 
+def _band_points(rays: _FrameRays, band_m: float, max_points: int) -> NDArray[np.float64]:
+    band = np.flatnonzero(np.abs(rays.z_world) < band_m)
+    return rays.points(band[:: max(1, len(band) // max_points)]).points_world
+
+
+def table_band_points(
+    frame: CameraFrame, band_m: float, max_points: int, max_range_m: float = 2.0
+) -> NDArray[np.float64]:
+    """World points (m) of one frame's pixels whose ray meets the world within ``band_m`` of
+    z = 0 (where the table is): a regular stride of them, about ``max_points`` or fewer
+    (deterministic). What the table plane is fitted on."""
+    return _band_points(_FrameRays(frame, max_range_m), band_m, max_points)
+
+
 def backproject_frame(frame: CameraFrame, max_range_m: float) -> _FramePoints:
     """World points (m) of the frame's valid depth pixels, with unit directions to the camera."""
     rays = _FrameRays(frame, max_range_m)
@@ -390,10 +404,7 @@ def fuse_observation(obs: Observation, config: FusionConfig | None = None) -> Fu
     raw_points = sum(len(r.z) for r in rays)
     center = rig_center(obs)
     # Table: refit on a regular subsample of the pixels near z = 0.
-    band_parts = []
-    for r in rays:
-        band = np.flatnonzero(np.abs(r.z_world) < cfg.table_search_m)
-        band_parts.append(r.points(band[:: max(1, len(band) // 15000)]).points_world)
+    band_parts = [_band_points(r, cfg.table_search_m, 15000) for r in rays]
     t1 = time.perf_counter()
     table = fit_table_plane(np.concatenate(band_parts), cfg)
     # Only pixels that can be above the threshold anywhere in the workspace are back-projected.

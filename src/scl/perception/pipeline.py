@@ -31,7 +31,6 @@ from scl.core.observation import BACKGROUND_ID, Observation
 from scl.core.scene import SceneSpec
 from scl.models.io import load_model, shipped_weights_dir
 from scl.models.pointnet2 import PointNet2Classifier, PointNet2Segmenter, normalize_to_unit_ball
-from scl.objects.catalog import get_class
 from scl.perception.errors import PerceptionError
 from scl.perception.fusion import (
     FusedCloud,
@@ -41,6 +40,7 @@ from scl.perception.fusion import (
 )
 from scl.perception.pose import DepthView, PoseConfig, PoseEstimate, estimate_pose
 from scl.perception.refine import (
+    FitExtent,
     Hypothesis,
     RefineConfig,
     finalize_ownership,
@@ -343,11 +343,11 @@ def perceive_detailed(
     timings["refine"] = time.perf_counter() - t4
     kept: list[NDArray[np.intp]] = []
     for k, h in enumerate(hyps):
-        if _lowest_point_m(h) < -cfg.max_table_sink_m:
+        if FitExtent.of(h).bottom_m < -cfg.max_table_sink_m:
             continue
         kept.append(h.indices)
         p = probs[k]
-        conf = float(np.clip(p[h.class_index], 0, 1) * np.clip(h.fit.score, 0, 1))
+        conf = _confidence(p, h.class_index, h.fit)
         objects.append(
             _detected(
                 len(objects),
@@ -371,10 +371,9 @@ def perceive_detailed(
     return PerceptionResult(objects, cloud, kept, timings, views)
 
 
-def _lowest_point_m(h: Hypothesis) -> float:
-    """Height of the fitted mesh's lowest point above the table (negative: below it)."""
-    T = h.fit.T_world_object
-    return float((get_class(h.class_index).mesh.vertices @ T[2, :3] + T[2, 3]).min())
+def _confidence(p: NDArray[np.float64], class_index: int, fit: PoseEstimate) -> float:
+    """Class probability × pose-fit score, each clipped to [0, 1]."""
+    return float(np.clip(p[class_index], 0, 1) * np.clip(fit.score, 0, 1))
 
 
 def _classify(
@@ -504,13 +503,12 @@ def refit_as(
         cfg.seed + 1000 + k,
         classes=[class_index],
     )
-    conf = float(np.clip(det.class_probabilities[class_index], 0, 1) * np.clip(h.fit.score, 0, 1))
     return replace(
         det,
         class_index=class_index,
         pose=h.fit.pose,
         T_world_object=h.fit.pose.as_matrix(),
-        confidence=conf,
+        confidence=_confidence(det.class_probabilities, class_index, h.fit),
         pose_fit=h.fit,
     )
 

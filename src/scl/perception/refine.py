@@ -349,7 +349,7 @@ def _distinct_colours(cloud: FusedCloud, a: Hypothesis, b: Hypothesis, cfg: Refi
 
 
 @dataclass(frozen=True)
-class _Extent:
+class FitExtent:
     """A fit's world-frame bounds: the lowest and highest point of its mesh and its
     horizontal bounding box ``(x_min, y_min, x_max, y_max)``."""
 
@@ -358,20 +358,20 @@ class _Extent:
     box_xy: NDArray[np.float64]
 
     @staticmethod
-    def of(h: Hypothesis) -> _Extent:
+    def of(h: Hypothesis) -> FitExtent:
         T = h.fit.T_world_object
         v = get_class(h.class_index).mesh.vertices @ T[:3, :3].T + T[:3, 3]
         box = np.concatenate([v[:, :2].min(axis=0), v[:, :2].max(axis=0)])
-        return _Extent(float(v[:, 2].min()), float(v[:, 2].max()), box)
+        return FitExtent(float(v[:, 2].min()), float(v[:, 2].max()), box)
 
-    def overlaps(self, other: _Extent, margin_m: float) -> bool:
+    def overlaps(self, other: FitExtent, margin_m: float) -> bool:
         lo = np.maximum(self.box_xy[:2], other.box_xy[:2])
         hi = np.minimum(self.box_xy[2:], other.box_xy[2:])
         return bool(np.all(hi - lo >= margin_m))
 
 
 def _supported(
-    k: int, extents: list[_Extent], cloud: FusedCloud, own: NDArray[np.intp], cfg: RefineConfig
+    k: int, extents: list[FitExtent], cloud: FusedCloud, own: NDArray[np.intp], cfg: RefineConfig
 ) -> bool:
     """Whether fit ``k``'s foot rests on something: the table, another fit's top, or seen
     points (not its own) inside its footprint just under its foot."""
@@ -407,7 +407,7 @@ def settle_unsupported(
     count = np.zeros(len(cloud), dtype=np.int32)
     for idx in sets:
         count[idx] += 1
-    extents = [_Extent.of(h) for h in hyps]
+    extents = [FitExtent.of(h) for h in hyps]
     out = list(hyps)
     moved = False
     for k, h in enumerate(hyps):

@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from scl.core.observation import CameraFrame, Observation
-from scl.perception.fusion import FusionConfig, _FrameRays, fit_table_plane
+from scl.perception.fusion import FusionConfig, fit_table_plane, table_band_points
 
 
 @dataclass(frozen=True)
@@ -75,13 +75,10 @@ def table_correction(
     """The correction that puts this camera's view of the table on z = 0 (see the module
     docstring)."""
     cfg = config or SelfCalibrationConfig()
-    rays = _FrameRays(frame, max_range_m=2.0)
-    band = np.flatnonzero(np.abs(rays.z_world) < cfg.band_m)
+    points = table_band_points(frame, cfg.band_m, cfg.max_points)
     none = TableCorrection(np.eye(4), 0.0, 0.0, False)
-    if len(band) < cfg.min_points:
+    if len(points) < cfg.min_points:
         return none
-    band = band[:: max(1, len(band) // cfg.max_points)]
-    points = rays.points(band).points_world
     plane = fit_table_plane(points, FusionConfig(table_search_m=cfg.band_m))
     if not plane.fitted:
         return none

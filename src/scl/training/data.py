@@ -114,12 +114,7 @@ def labelled_clouds(
 
     rec = read_record(DatasetPaths(Path(data_dir)), index)
     out = []
-    for which, scene, obs in (
-        ("target", rec.target, rec.target_observation),
-        ("initial", rec.initial, rec.initial_observation),
-    ):
-        if obs is None or scene is None:
-            continue
+    for which, scene, obs in rec.observed():
         noisy = sensed_observation(obs, sensors, seed, index, which)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)
