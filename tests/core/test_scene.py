@@ -7,7 +7,15 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from scl.core.errors import SceneFormatError
-from scl.core.scene import SCENE_FORMAT, read_scene, scene_from_dict, scene_to_json, write_scene
+from scl.core.scene import (
+    BELOW_TABLE_TOLERANCE_M,
+    SCENE_FORMAT,
+    WORKSPACE_LIMIT_M,
+    read_scene,
+    scene_from_dict,
+    scene_to_json,
+    write_scene,
+)
 
 
 def doc(**overrides):
@@ -63,6 +71,9 @@ def bad(mutator):
         (lambda d: d.update(dependencies=[[5, 0], [0, 5]]), "cycle"),
         (lambda d: d["objects"][0].update(mass=-1), "objects[0].mass"),
         (lambda d: d["objects"][0].update(id=True), "objects[0].id"),
+        (lambda d: d["objects"][1].update(position=[1e300, 0, 0.03]), "objects[1].position"),
+        (lambda d: d["objects"][0].update(position=[0, -10.5, 0.03]), "outside the workspace"),
+        (lambda d: d["objects"][0].update(position=[0, 0, 11.0]), "outside the workspace"),
     ],
 )
 def test_reader_rejects_with_field_named(tmp_path, mutate, field):
@@ -133,3 +144,28 @@ def test_reader_on_arbitrary_file_text(tmp_path_factory, text):
     path.write_text(text, encoding="utf-8")
     with contextlib.suppress(SceneFormatError):
         read_scene(path)
+
+
+coordinate = st.floats(allow_nan=False, allow_infinity=False) | st.floats(-12.0, 12.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(x=coordinate, y=coordinate, z=coordinate)
+def test_positions_outside_the_workspace_are_rejected_naming_the_field(x, y, z):
+    """Any finite position: accepted inside the workspace and above the table, otherwise one
+    line naming the file and the field (far-away numbers such as 1e300 never reach a
+    renderer)."""
+    d = doc()
+    d["objects"][1]["position"] = [x, y, z]
+    inside = abs(x) <= WORKSPACE_LIMIT_M and abs(y) <= WORKSPACE_LIMIT_M
+    inside = inside and -BELOW_TABLE_TOLERANCE_M <= z <= WORKSPACE_LIMIT_M
+    try:
+        scene = scene_from_dict(d, "ws.json")
+    except SceneFormatError as exc:
+        message = str(exc)
+        assert not inside, message
+        assert message.startswith("ws.json: objects[1].position: ") and "\n" not in message
+        assert "outside the workspace" in message or "below the table" in message
+    else:
+        assert inside
+        assert scene.object(5).pose.position == pytest.approx((x, y, z))

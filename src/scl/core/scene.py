@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -35,6 +36,11 @@ SHAPE_NAMES: tuple[str, ...] = (
 
 BELOW_TABLE_TOLERANCE_M = 1e-3
 """An object frame origin lower than this below z = 0 is 'below the table'."""
+
+WORKSPACE_LIMIT_M = 10.0
+"""An object frame origin with |x|, |y| or z beyond this is outside any workspace the project
+models (the cell's table is 2 m across): such a number is a typo or garbage, and one like 1e300
+would otherwise reach the renderer and the physics engine."""
 
 
 @dataclass(frozen=True)
@@ -101,6 +107,20 @@ def _vector(value: Any, length: int, source: str, where: str) -> list[float]:
     return [_number(v, source, f"{where}[{k}]") for k, v in enumerate(value)]
 
 
+def _check_position(position: Sequence[float], source: str, where: str) -> None:
+    """Reject an object frame origin below the table or outside the workspace."""
+    if position[2] < -BELOW_TABLE_TOLERANCE_M:
+        raise _fail(source, where, f"z = {position[2]:.6g} is below the table")
+    for axis, value in zip("xyz", position, strict=True):
+        if abs(value) > WORKSPACE_LIMIT_M:
+            raise _fail(
+                source,
+                where,
+                f"{axis} = {value:.6g} m is outside the workspace "
+                f"(|x|, |y|, z <= {WORKSPACE_LIMIT_M:g} m)",
+            )
+
+
 def _check_acyclic(ids: Sequence[int], deps: Sequence[tuple[int, int]], source: str) -> None:
     supports: dict[int, list[int]] = {i: [] for i in ids}
     for a, b in deps:
@@ -153,8 +173,7 @@ def scene_from_dict(data: Any, source: str = "<scene>") -> SceneSpec:
         norm = float(np.linalg.norm(orientation))
         if abs(norm - 1.0) > QUAT_UNIT_TOLERANCE:
             raise _fail(source, f"{where}.orientation", f"quaternion norm {norm:.9g} is not 1")
-        if position[2] < -BELOW_TABLE_TOLERANCE_M:
-            raise _fail(source, f"{where}.position", f"z = {position[2]:.6g} is below the table")
+        _check_position(position, source, f"{where}.position")
         mass = raw.get("mass")
         if mass is not None:
             mass = _number(mass, source, f"{where}.mass")
@@ -187,6 +206,36 @@ def scene_from_dict(data: Any, source: str = "<scene>") -> SceneSpec:
     if not isinstance(meta, dict):
         raise _fail(source, "meta", "expected an object")
     return SceneSpec(tuple(objects), tuple(deps), meta)
+
+
+def _count_list(counts: Counter[str]) -> str:
+    """``"2 roof, 1 cube"``: most numerous first, ties in catalog order."""
+    ordered = sorted(counts.items(), key=lambda kv: (-kv[1], SHAPE_NAMES.index(kv[0])))
+    return ", ".join(f"{n} {shape}" for shape, n in ordered)
+
+
+def inventory_difference(
+    target: SceneSpec,
+    initial: SceneSpec,
+    *,
+    target_name: str = "the target",
+    initial_name: str = "the initial scene",
+) -> str | None:
+    """How the blocks of two scenes differ, in one line; ``None`` when both hold the same
+    multiset of shapes (the condition for building ``target`` from ``initial``).
+
+    For example ``the target needs 2 roof, 1 cube more than the initial scene has; the initial
+    scene has 1 cylinder more than the target needs``. ``target_name``/``initial_name`` name the
+    scenes in the message (their file names, for a caller that has them).
+    """
+    need = Counter(o.shape for o in target.objects)
+    have = Counter(o.shape for o in initial.objects)
+    parts = []
+    if missing := need - have:
+        parts.append(f"{target_name} needs {_count_list(missing)} more than {initial_name} has")
+    if extra := have - need:
+        parts.append(f"{initial_name} has {_count_list(extra)} more than {target_name} needs")
+    return "; ".join(parts) or None
 
 
 def scene_to_dict(scene: SceneSpec) -> dict[str, Any]:
