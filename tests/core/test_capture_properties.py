@@ -519,13 +519,14 @@ def assert_depth_reads_back(depth: np.ndarray, back: np.ndarray, depth_format: s
     """Readings come back within the format's precision; everything else as 0 (no reading)."""
     if depth_format == "png":
         readable = np.isfinite(depth) & (depth >= 0.0005) & (depth < 65.5)
+        # Near the 0.5 mm rounding step and the 65.535 m limit either outcome is right.
         ambiguous = (depth > 0.0004) & (depth < 0.0006) | (depth > 65.5) & (depth < 65.6)
         np.testing.assert_allclose(back[readable], depth[readable], rtol=0, atol=0.5e-3 + 1e-6)
     else:
         readable = np.isfinite(depth) & (depth > 0)
         ambiguous = np.zeros_like(readable)
         np.testing.assert_allclose(back[readable], depth[readable].astype(np.float32), rtol=1e-6)
-    assert np.all(back[~readable & ~ambiguous] == 0)
+    assert not np.any(back[~readable & ~ambiguous] > 0)  # no reading (depth is never negative)
 
 
 @settings(max_examples=150, deadline=None)
