@@ -23,8 +23,9 @@ from pathlib import Path
 
 import torch
 
+from scl.data.seeds import EVAL_NOISE_SEED
 from scl.data.storage import DatasetPaths, read_record
-from scl.evaluation.perception import EVAL_NOISE_SEED, quantiles
+from scl.evaluation.perception import quantiles
 from scl.perception.pipeline import PerceptionModels, perceive_detailed
 from scl.training.data import noise_rng, noisy_observation
 

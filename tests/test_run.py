@@ -11,6 +11,7 @@ from scl.core.scene import write_scene
 from scl.planning.plan import read_plan
 from scl.scenes.generator import GeneratorConfig, StructureGenerator
 from scl.scenes.initial import generate_initial_layout
+from helpers import without_progress
 
 
 @pytest.fixture(scope="module")
@@ -76,9 +77,11 @@ def test_a_scene_with_nothing_detected_is_a_one_line_error(scene_files, tmp_path
         i = tmp_path / initial if initial else root / "initial.json"
         out = tmp_path / "p.json"
         assert main(["plan", "--target", str(t), "--initial", str(i), "--out", str(out)]) == 1
-        err = capsys.readouterr().err.strip()
+        lines = without_progress(capsys.readouterr().err).splitlines()
         scene = "target" if target else "initial"
-        assert err.count("\n") == 0 and f"{scene} scene: no object detected" in err, err
+        # the scene files' blocks differ (a warning first); the error is one line
+        assert [line.startswith("warning: ") for line in lines] == [True, False], lines
+        assert f"{scene} scene: no object detected" in lines[-1], lines
         assert not out.exists()
 
 

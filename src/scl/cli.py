@@ -14,7 +14,7 @@ Usage:
     scl run --target T.json [--initial I.json] [--planner scl|oracle] [--robots 1|2]
             [--closed-loop] --out result.json
     scl evaluate --planner scl|oracle --num-scenes N [--objects 8-10] [--levels 3-3] --seed S
-                 [--robots 1|2] [--closed-loop] [--json]
+                 [--robots 1|2] [--closed-loop] [--json] [--out DIR (episodes; resumable)]
     scl demo [--out scl-demo] [--seed 0] [--open-loop]
 """
 
@@ -25,8 +25,17 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from scl.core.arguments import base_seed, parse_range, positive_int
+from scl.core.arguments import base_seed, float_between, int_between, positive_int
 from scl.core.errors import SclError
+from scl.core.outputs import Output, OutputError, check_outputs
+from scl.scenes.limits import add_range_arguments, range_problem
+
+#: what the renderer makes in reasonable memory (a 16-bit depth image of 2048² is 8 MiB)
+MAX_RESOLUTION = 2048
+#: the rig centre lies on the table: within this many metres of the world origin
+MAX_CENTER_M = 10.0
+resolution = int_between(16, MAX_RESOLUTION)
+rig_center = float_between(-MAX_CENTER_M, MAX_CENTER_M)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -114,8 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--num-scenes", type=positive_int, required=True)
     gen.add_argument("--seed", type=base_seed, required=True)
     gen.add_argument("--out", required=True, help="dataset folder (created; resumable)")
-    gen.add_argument("--objects", type=parse_range, default=(8, 10), help="A-B objects per scene")
-    gen.add_argument("--levels", type=parse_range, default=(3, 3), help="A-B levels per scene")
+    add_range_arguments(gen)
     gen.add_argument("--workers", type=positive_int, default=1, help="worker processes")
     gen.add_argument(
         "--split",
@@ -123,7 +131,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="train",
         help="seed stream (streams of one seed never overlap)",
     )
-    gen.add_argument("--resolution", type=positive_int, default=512, help="camera pixels")
+    gen.add_argument("--resolution", type=resolution, default=512, help="camera pixels")
     gen.add_argument(
         "--colors",
         choices=("random", "single", "class"),
@@ -133,9 +141,9 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--no-initial", action="store_true", help="skip initial layouts")
     gen.add_argument("--no-observations", action="store_true", help="skip camera renders")
     gen.add_argument("--quiet", action="store_true", help="no progress bar")
-    gen.set_defaults(func=_cmd_generate)
+    gen.set_defaults(func=_cmd_generate, outputs={"out": Output("folder")}, resumable=True)
 
-    from scl.evaluation.perception import add_evaluate_parser
+    from scl.evaluation.perception_cli import add_evaluate_parser
     from scl.training.cli import add_train_parser
     from scl.training.dependency_cli import add_evaluate_graph_parser, extend_train_parser
 
@@ -153,10 +161,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     render.add_argument("--scene", required=True, help="scene file (scl.scene/1)")
     render.add_argument("--out", required=True, help="capture folder to write")
-    render.add_argument("--resolution", type=positive_int, default=512)
+    render.add_argument("--resolution", type=resolution, default=512)
     render.add_argument(
         "--center",
-        type=float,
+        type=rig_center,
         nargs=2,
         default=None,
         metavar=("X", "Y"),
@@ -166,7 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--seed", type=base_seed, default=0, help="noise seed")
     render.add_argument("--depth-format", choices=("png", "npy"), default="png")
     render.add_argument("--overwrite", action="store_true", help="replace camera_* folders")
-    render.set_defaults(func=_cmd_render)
+    render.set_defaults(func=_cmd_render, outputs={"out": Output("folder")})
 
     demo = sub.add_parser("demo", help="generate a scene and run the pipeline; write a report")
     demo.add_argument("--out", default="scl-demo", help="report folder")
@@ -178,22 +186,48 @@ def build_parser() -> argparse.ArgumentParser:
     from scl.run import add_sensing_arguments
 
     add_sensing_arguments(demo)
-    demo.set_defaults(func=_cmd_demo)
+    demo.set_defaults(func=_cmd_demo, outputs={"out": Output("folder")})
     return parser
 
 
+def check_before_work(args: argparse.Namespace) -> None:
+    """The checks argparse cannot make one option at a time, made before any work starts: the
+    ``--objects``/``--levels`` pair against what the generator builds, and every output the
+    command declared (:mod:`scl.core.outputs`). Raises :class:`OutputError` (a usage error)."""
+    if hasattr(args, "objects") and hasattr(args, "levels"):
+        problem = range_problem(args.objects, args.levels)
+        if problem is not None:
+            raise OutputError(problem)
+    check_outputs(args)
+
+
+def _interrupted_message(args: argparse.Namespace) -> str:
+    resumable = getattr(args, "resumable", False)
+    if callable(resumable):
+        resumable = resumable(args)
+    if resumable:
+        return "interrupted; what is done is saved: rerun the same command to resume"
+    return "interrupted; no output was written"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except KeyboardInterrupt:  # ^C while the parsers import their modules
+        print("scl: interrupted before any work started", file=sys.stderr)
+        return 130
+    try:
+        check_before_work(args)
+    except OutputError as exc:
+        print(f"scl {args.command}: error: {exc}", file=sys.stderr)
+        return 2
     try:
         return int(args.func(args))
     except SclError as exc:
         print(f"scl {args.command}: error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        print(
-            f"scl {args.command}: interrupted (rerun the same command to resume)", file=sys.stderr
-        )
+        print(f"scl {args.command}: {_interrupted_message(args)}", file=sys.stderr)
         return 130
 
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -22,11 +23,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from scl.core.arguments import base_seed, parse_range, positive_int
+from scl.core.arguments import base_seed, positive_float, positive_int
 from scl.core.capture import read_capture
 from scl.core.errors import SclError
 from scl.core.observation import Observation
+from scl.core.outputs import Output
 from scl.core.scene import SceneSpec, read_scene
+from scl.scenes.limits import add_range_arguments
 
 if TYPE_CHECKING:
     from scl.execution.result import EpisodeResult
@@ -106,17 +109,59 @@ def render_scene(scene: SceneSpec, seed: int, sensing: Sensing | None = None) ->
         )
 
 
-def load_input(
-    path: str | Path, seed: int, render: bool = True, sensing: Sensing | None = None
-) -> SceneInput:
-    """A scene file (rendered unless ``render`` is false) or a capture folder."""
+def load_input(path: str | Path) -> SceneInput:
+    """A scene file (not rendered yet: :func:`rendered`) or a capture folder."""
     path = Path(path)
     if path.is_dir():
         return SceneInput(read_capture(path), None)
     if not path.exists():
         raise RunInputError(f"{path}: no such scene file or capture folder")
-    scene = read_scene(path)
-    return SceneInput(render_scene(scene, seed, sensing) if render else None, scene)
+    return SceneInput(None, read_scene(path))
+
+
+def rendered(given: SceneInput, seed: int, sensing: Sensing) -> SceneInput:
+    """``given`` with its observation: a scene file's render, a capture's own images."""
+    if given.observation is not None or given.scene is None:
+        return given
+    return SceneInput(render_scene(given.scene, seed, sensing), given.scene)
+
+
+#: the views the shipped models were trained on (``scl.sim.camera.default_rig``)
+TRAINED_VIEWS = 3
+
+
+def _say(progress: bool, text: str) -> None:
+    if progress:
+        print(f"... {text}", file=sys.stderr, flush=True)
+
+
+def _warn(progress: bool, notes: list[str]) -> None:
+    for note in notes if progress else ():
+        print(f"warning: {note}", file=sys.stderr, flush=True)
+
+
+def input_warnings(target: SceneInput, initial: SceneInput, names: tuple[str, str]) -> list[str]:
+    """What a user should know about the inputs before trusting a plan from them: blocks the
+    two scene files do not share, scenes that cannot stand as written
+    (:mod:`scl.scenes.checks`), captures with fewer views than the models were trained on."""
+    from scl.scenes.checks import inventory_difference, stability_problems
+
+    warnings = []
+    if target.scene is not None and initial.scene is not None:
+        difference = inventory_difference(
+            target.scene, initial.scene, target_name=names[0], initial_name=names[1]
+        )
+        if difference is not None:
+            warnings.append(f"{difference}; only blocks in both can be planned")
+    for given, name in zip((target, initial), names, strict=True):
+        if given.scene is not None:
+            warnings += [f"{name}: {problem}" for problem in stability_problems(given.scene)]
+        elif given.observation is not None and len(given.observation.frames) < TRAINED_VIEWS:
+            warnings.append(
+                f"{name}: {len(given.observation.frames)} camera(s); the models were trained on "
+                f"{TRAINED_VIEWS} views, so blocks the missing views saw may be missed"
+            )
+    return warnings
 
 
 def make_plan(
@@ -126,37 +171,55 @@ def make_plan(
     seed: int = 0,
     weights: str | Path | None = None,
     sensing: Sensing | None = None,
+    progress: bool = False,
 ):
-    """``(plan, target scene or None, initial scene or None, notes)`` for the command line."""
+    """``(plan, target scene or None, initial scene or None, notes)`` for the command line;
+    ``notes``: warnings about the inputs (:func:`input_warnings`) and about the plan (targets
+    left out). A plan that moves no block is an error. ``progress``: say each stage, and each
+    note as it is found, on stderr."""
     from scl.execution.gt_plan import ground_truth_plan
     from scl.pipeline import MethodModels, plan_from_observations
     from scl.scenes.initial import generate_initial_layout
 
     if planner not in PLANNERS:
         raise RunInputError(f"unknown planner {planner!r} (available: {', '.join(PLANNERS)})")
-    need_images = planner == "scl"
     sensing = sensing if sensing is not None else Sensing(seed=seed)
-    target = load_input(target_path, seed, need_images, sensing)
+    target = load_input(target_path)
+    names = (str(target_path), str(initial_path or "the generated layout"))
     if initial_path is None:
         if target.scene is None:
             raise RunInputError("--initial is required when the target is a capture folder")
-        layout = generate_initial_layout(target.scene, seed)
-        initial = SceneInput(
-            render_scene(layout, seed + 1, sensing) if need_images else None, layout
-        )
+        initial = SceneInput(None, generate_initial_layout(target.scene, seed))
     else:
-        initial = load_input(initial_path, seed + 1, need_images, sensing)
+        initial = load_input(initial_path)
     if planner == "oracle":
         if target.scene is None or initial.scene is None:
             raise RunInputError("the oracle planner needs scene files, not capture folders")
-        return ground_truth_plan(target.scene, initial.scene), target.scene, initial.scene, []
+        plan = ground_truth_plan(  # refuses scenes whose blocks differ
+            target.scene, initial.scene, target_name=names[0], initial_name=names[1]
+        )
+        notes = input_warnings(target, initial, names)
+        _warn(progress, notes)
+        return plan, target.scene, initial.scene, notes
+    notes = input_warnings(target, initial, names)
+    _warn(progress, notes)
+    _say(progress, "rendering the scene files, loading the models")
+    target, initial = rendered(target, seed, sensing), rendered(initial, seed + 1, sensing)
     models = MethodModels.load(weights)
     assert target.observation is not None and initial.observation is not None
+    _say(progress, "perceiving both scenes, predicting the dependency graph, planning")
     outcome = plan_from_observations(target.observation, initial.observation, models)
-    notes = [
+    unmatched = [
         f"target detection {k}: no initial detection of its class; not planned"
         for k in outcome.plan.extra.get("unmatched_targets", [])
     ]
+    _warn(progress, unmatched)
+    notes += unmatched
+    if not outcome.plan.steps:
+        raise RunInputError(
+            f"nothing to plan: no block detected in {names[0]} has a partner of its class in "
+            f"{names[1]}"
+        )
     return outcome.plan, target.scene, initial.scene, notes
 
 
@@ -229,12 +292,10 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from scl.planning.plan import write_plan
 
     sensing = Sensing(args.sensors, args.colors, args.seed)
-    plan, _, _, notes = make_plan(
-        args.target, args.initial, args.planner, args.seed, args.weights, sensing
+    plan, *_ = make_plan(
+        args.target, args.initial, args.planner, args.seed, args.weights, sensing, progress=True
     )
     out = write_plan(plan, args.out)
-    for note in notes:
-        print(f"note: {note}")
     print(
         f"{out}: {len(plan.steps)} steps on {plan.num_levels} levels, "
         f"{len(plan.dependencies)} dependencies, planner {plan.planner}"
@@ -254,7 +315,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     sensing = Sensing(args.sensors, args.colors, args.seed)
     plan, target, initial, notes = make_plan(
-        args.target, args.initial, args.planner, args.seed, args.weights, sensing
+        args.target, args.initial, args.planner, args.seed, args.weights, sensing, progress=True
     )
     assert target is not None and initial is not None
     perception = None
@@ -371,39 +432,21 @@ def evaluate_planner(
     split: str = "test",
     sensors: str = "realistic",
     colors: str = "random",
+    out: str | Path | None = None,
 ) -> dict:
     """The paper's metrics (CONTRACT.md §5b, §7) of ``planner`` over ``num_scenes`` generated
     scene pairs of the seed stream ``split`` (``test``: development; ``heldout``: the stream
     reported figures come from): plan (from renders for ``scl``), execute with the simulated
-    robot, score."""
-    import sys
+    robot, score. With ``out``, every episode is recorded there as it ends and a rerun resumes
+    (:mod:`scl.evaluation.records`)."""
 
-    from scl.execution.result import mean_std
+    from scl.evaluation.records import EpisodeRecords
     from scl.pipeline import MethodModels
     from scl.scenes.generator import GeneratorConfig, StructureGenerator
 
     if planner not in PLANNERS:
         raise RunInputError(f"unknown planner {planner!r} (available: {', '.join(PLANNERS)})")
-    models = MethodModels.load(weights) if planner == "scl" or closed_loop else None
-    rows = []
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=num_scenes, unit="scene", desc=f"evaluate {planner}", file=sys.stderr)
-    with StructureGenerator(GeneratorConfig(objects=objects, levels=levels)) as gen:
-        for i in range(num_scenes):
-            episode = EpisodeSpec(planner, seed, split, i, sensors, colors, robots, closed_loop)
-            rows.append(evaluate_episode(gen, episode, models, wall_budget_s=wall_budget_s))
-            if bar is not None:
-                bar.update(1)
-    if bar is not None:
-        bar.close()
-
-    def flat(key: str) -> list[float]:
-        return [v for r in rows for v in r[key]]
-
-    return {
+    settings = {
         "format": "scl.evaluation/1",
         "planner": planner,
         "num_scenes": num_scenes,
@@ -415,6 +458,51 @@ def evaluate_planner(
         "colors": colors,
         "robots": robots,
         "closed_loop": closed_loop,
+        "wall_budget_s": wall_budget_s,
+        "weights": str(weights) if weights is not None else None,
+    }
+    records = EpisodeRecords(out, settings) if out is not None else None
+    done = records.done() if records is not None else {}
+    todo = [i for i in range(num_scenes) if i not in done]
+    models = MethodModels.load(weights) if todo and (planner == "scl" or closed_loop) else None
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(
+            total=num_scenes,
+            initial=num_scenes - len(todo),
+            unit="scene",
+            desc=f"evaluate {planner}",
+            file=sys.stderr,
+        )
+    try:
+        with StructureGenerator(GeneratorConfig(objects=objects, levels=levels)) as gen:
+            for i in todo:
+                episode = EpisodeSpec(planner, seed, split, i, sensors, colors, robots, closed_loop)
+                row = evaluate_episode(gen, episode, models, wall_budget_s=wall_budget_s)
+                done[i] = row
+                if records is not None:
+                    records.append(row)
+                if bar is not None:
+                    bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    summary = {**settings, **summarize_episodes([done[i] for i in range(num_scenes)])}
+    if records is not None:
+        records.write_summary(summary)
+    return summary
+
+
+def summarize_episodes(rows: list[dict]) -> dict:
+    """The metrics of an evaluation over its episode rows (:func:`evaluate_episode`)."""
+    from scl.execution.result import mean_std
+
+    def flat(key: str) -> list[float]:
+        return [v for r in rows for v in r[key]]
+
+    return {
         "success_rate": float(np.mean([r["success"] for r in rows])),
         "completion_rate": float(np.mean([r["completion"] for r in rows])),
         "steps_per_object": mean_std([r["steps_per_object"] for r in rows]),
@@ -467,22 +555,29 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         split=args.split,
         sensors=args.sensors,
         colors=args.colors,
+        out=args.out,
     )
-    text = json.dumps(summary, indent=1, allow_nan=False)
-    if args.out:
-        Path(args.out).write_text(text + "\n", encoding="utf-8")
     if args.json:
-        print(text)
-    else:
-        print(
-            f"{summary['planner']}: {summary['num_scenes']} scenes, success "
-            f"{summary['success_rate']:.3f}, completion {summary['completion_rate']:.4f}, "
-            f"steps/object {summary['steps_per_object']['mean']:.3f}, position error "
-            f"{1000 * summary['position_error']['mean']:.2f} mm, sym. orientation error "
-            f"{summary['orientation_error_sym']['mean']:.4f}, planning "
-            f"{summary['planning_time_s']['mean']:.2f} s"
-        )
+        print(json.dumps(summary, indent=1, allow_nan=False))
+        return 0
+    print(
+        f"{summary['planner']}: {summary['num_scenes']} scenes, success "
+        f"{summary['success_rate']:.3f}, completion {summary['completion_rate']:.4f}, "
+        f"steps/object {summary['steps_per_object']['mean']:.3f}, position error "
+        f"{_mm(summary['position_error']['mean'])}, sym. orientation error "
+        f"{_number(summary['orientation_error_sym']['mean'], '.4f')}, planning "
+        f"{summary['planning_time_s']['mean']:.2f} s"
+        + (f"; episodes and summary in {args.out}" if args.out else "")
+    )
     return 0
+
+
+def _number(value: float | None, spec: str) -> str:
+    return "n/a" if value is None else format(value, spec)
+
+
+def _mm(value_m: float | None) -> str:
+    return "n/a" if value_m is None else f"{1000 * value_m:.2f} mm"
 
 
 def add_sensing_arguments(parser: argparse.ArgumentParser) -> None:
@@ -528,13 +623,12 @@ def add_run_parsers(sub) -> None:
                 action="store_true",
                 help="re-observe with the cameras after every place and correct",
             )
-        p.set_defaults(func=cmd_plan if name == "plan" else cmd_run)
+        p.set_defaults(func=cmd_plan if name == "plan" else cmd_run, outputs={"out": Output()})
 
     e = sub.add_parser("evaluate", help="the paper's metrics of a planner over generated scenes")
     e.add_argument("--planner", choices=PLANNERS, default="scl")
     e.add_argument("--num-scenes", type=positive_int, required=True)
-    e.add_argument("--objects", type=parse_range, default=(8, 10), help="A-B objects per scene")
-    e.add_argument("--levels", type=parse_range, default=(3, 3), help="A-B levels per scene")
+    add_range_arguments(e)
     e.add_argument("--seed", type=base_seed, required=True)
     e.add_argument(
         "--split",
@@ -548,8 +642,18 @@ def add_run_parsers(sub) -> None:
     e.add_argument("--weights", help="folder with the weights (default: shipped)")
     add_sensing_arguments(e)
     e.add_argument(
-        "--wall-budget", type=float, default=None, help="wall seconds per episode (default 1800)"
+        "--wall-budget",
+        type=positive_float,
+        default=None,
+        help="wall seconds per episode (default 1800)",
     )
-    e.add_argument("--out", help="also write the summary JSON here")
+    e.add_argument(
+        "--out",
+        help="folder for one JSON record per episode and the summary; a rerun resumes",
+    )
     e.add_argument("--json", action="store_true", help="print only the summary JSON")
-    e.set_defaults(func=cmd_evaluate)
+    e.set_defaults(
+        func=cmd_evaluate,
+        outputs={"out": Output("folder")},
+        resumable=lambda args: args.out is not None,
+    )

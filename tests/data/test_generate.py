@@ -107,5 +107,5 @@ def test_unwritable_out_is_a_one_line_error(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("x")
     result = scl("generate", "--num-scenes", "1", "--seed", "1", "--out", str(blocker / "sub"))
-    assert result.returncode == 1
-    assert "cannot write" in result.stderr
+    assert result.returncode == 2  # an option refused before any work (like argparse's)
+    assert f"{blocker} is a file, not a folder" in result.stderr

@@ -310,7 +310,7 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     assert rc == 1 and "missing weights" in err and err.count("\n") == 1
     rc = main(["train", "dependency", "--data", str(tmp_path), "--out", str(tmp_path / "x.pt"),
                "--features", "gt", "--classifier", str(tmp_path / "none")])  # fmt: skip
-    assert rc == 1
+    assert rc == 2 and "must end in .safetensors" in capsys.readouterr().err
 
 
 def test_mlp_baseline_samples_and_training(scenes, tmp_path):

@@ -150,7 +150,7 @@ def test_train_cli_builds_cache_and_trains(tmp_path):
 
 
 def test_train_cli_rejects_bad_input(tmp_path, capsys):
-    assert main(["train", "segmenter", "--data", str(tmp_path), "--out", "x.pt"]) == 1
+    assert main(["train", "segmenter", "--data", str(tmp_path), "--out", "x.pt"]) == 2
     assert "safetensors" in capsys.readouterr().err
     rc = main(
         [

@@ -19,6 +19,7 @@ import numpy as np
 
 from scl.core.errors import SceneFormatError
 from scl.core.geometry import QUAT_UNIT_TOLERANCE, Pose
+from scl.core.outputs import write_text_atomic
 
 SCENE_FORMAT = "scl.scene/1"
 
@@ -291,7 +292,4 @@ def read_scene(path: str | Path) -> SceneSpec:
 
 def write_scene(scene: SceneSpec, path: str | Path) -> None:
     """Write a scene file atomically (a partial file is never left under the final name)."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(scene_to_json(scene), encoding="utf-8")
-    tmp.replace(path)
+    write_text_atomic(path, scene_to_json(scene))

@@ -23,6 +23,8 @@ import numpy as np
 
 import scl
 from scl.core.errors import DatasetError
+from scl.core.outputs import write_text_atomic
+from scl.core.parallel import worker_count
 from scl.data.seeds import scene_seed
 from scl.data.storage import DATASET_FORMAT, DatasetPaths, SceneRecord, is_complete, write_record
 from scl.scenes.generator import GeneratorConfig, StructureGenerator
@@ -195,9 +197,7 @@ def _write_manifest(paths: DatasetPaths, settings: DatasetSettings, counts: dict
         "seed_streams": "SeedSequence(seed, spawn_key=(split, index, purpose))",
         "counts": counts,
     }
-    tmp = paths.manifest.with_name("manifest.json.tmp")
-    tmp.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n", encoding="utf-8")
-    tmp.replace(paths.manifest)
+    write_text_atomic(paths.manifest, json.dumps(doc, indent=1, sort_keys=True) + "\n")
 
 
 def _iterate(
@@ -244,6 +244,7 @@ def generate_dataset(
     wanted = list(range(settings.num_scenes)) if indices is None else list(indices)
     todo = [i for i in wanted if not is_complete(paths, i)]
     skipped = len(wanted) - len(todo)
+    workers = worker_count(workers, len(todo), quiet=not progress)
     _write_manifest(paths, settings, {"complete": skipped, "state": "running"})
     rejections: Counter[str] = Counter()
     attempts = 0
@@ -261,11 +262,18 @@ def generate_dataset(
             rejections.update(stats["rejections"])
             if bar is not None:
                 bar.update(1)
+    except BaseException as exc:  # the manifest must not say "running" after a crash or ^C
+        state = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"
+        counts = {"complete": _complete(paths, settings.num_scenes), "state": state}
+        if state == "failed":
+            counts["error"] = f"{type(exc).__name__}: {exc}".splitlines()[0]
+        _write_manifest(paths, settings, counts)
+        raise
     finally:
         if bar is not None:
             bar.close()
     wall = time.perf_counter() - start
-    complete = sum(1 for i in range(settings.num_scenes) if paths.scene(i).exists())
+    complete = _complete(paths, settings.num_scenes)
     counts = _dataset_counts(paths, settings.num_scenes)
     counts.update(
         complete=complete, state="complete" if complete == settings.num_scenes else "partial"
@@ -274,6 +282,10 @@ def generate_dataset(
     return GenerationSummary(
         out, len(wanted), skipped, done, attempts, dict(rejections), wall, workers
     )
+
+
+def _complete(paths: DatasetPaths, num_scenes: int) -> int:
+    return sum(1 for i in range(num_scenes) if paths.scene(i).exists())
 
 
 def _dataset_counts(paths: DatasetPaths, num_scenes: int) -> dict[str, Any]:

@@ -32,3 +32,8 @@ def scene_seed(base_seed: int, split: str, index: int, purpose: str = "structure
         raise ValueError(f"unknown split {split!r}; use one of {sorted(SPLITS)}")
     seq = np.random.SeedSequence(base_seed, spawn_key=(SPLITS[split], index, PURPOSES[purpose]))
     return int(seq.generate_state(1, np.uint64)[0] >> np.uint64(1))
+
+
+EVAL_NOISE_SEED = 7_000_001
+"""Sensor-noise stream of the evaluations of stored datasets (training caches use small
+seeds)."""

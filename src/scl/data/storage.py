@@ -31,6 +31,22 @@ RECORD_FORMAT = "scl.record/1"
 INDEX_DIGITS = 6
 
 
+def require_observations(root: str | Path, purpose: str) -> None:
+    """Refuse, in one line, a dataset generated with ``--no-observations`` for ``purpose``
+    (something that needs its camera images). Datasets without a readable manifest are left
+    to the readers' own errors."""
+    manifest = Path(root) / "manifest.json"
+    try:
+        settings = json.loads(manifest.read_text(encoding="utf-8"))["settings"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return
+    if settings.get("observations") is False:
+        raise DatasetError(
+            f"{root}: generated with --no-observations, so it holds no camera images to "
+            f"{purpose}; generate it again without that flag"
+        )
+
+
 def index_name(index: int) -> str:
     return f"{index:0{INDEX_DIGITS}d}"
 

@@ -24,8 +24,6 @@ perceived from the images alone and compared with the simulator's ground truth:
 
 from __future__ import annotations
 
-import argparse
-import json
 import sys
 import time
 import warnings
@@ -37,10 +35,10 @@ import numpy as np
 
 from scl.core.errors import DatasetError
 from scl.core.scene import ObjectSpec, SceneSpec
+from scl.data.seeds import EVAL_NOISE_SEED
 from scl.objects.catalog import get_class
 from scl.objects.symmetry import symmetric_orientation_error
 from scl.perception.correspondence import PosedObject, cost_matrix, match_objects
-from scl.perception.errors import PerceptionError
 from scl.perception.metrics import match_instances
 from scl.perception.pipeline import (
     DetectedObject,
@@ -52,9 +50,6 @@ from scl.perception.pipeline import (
 
 CORRESPONDENCE_TOLERANCE_RAD = 0.05
 """Slack (rad per object) on a class's total true rotation for its pairs to count as optimal."""
-
-EVAL_NOISE_SEED = 7_000_001
-"""Noise stream of evaluation (training caches use small seeds)."""
 
 
 def quantiles(values: list[float]) -> dict[str, float]:
@@ -253,9 +248,10 @@ def evaluate_perception(
     sensors: str = "realistic",
 ) -> dict[str, Any]:
     """Run perception on every index of ``data_dir`` and summarise (see the module docstring)."""
-    from scl.data.storage import DatasetPaths, read_record
+    from scl.data.storage import DatasetPaths, read_record, require_observations
     from scl.training.data import sensed_observation
 
+    require_observations(data_dir, "evaluate perception on")
     paths = DatasetPaths(Path(data_dir))
     indices = sorted(int(p.stem) for p in (Path(data_dir) / "scenes").glob("*.json"))
     if not indices:
@@ -374,94 +370,3 @@ def evaluate_perception(
         "seconds_per_observation": {k: quantiles(v) for k, v in acc["seconds"].items()},
         "wall_s": time.perf_counter() - t_start,
     }
-
-
-def add_evaluate_parser(sub) -> None:
-    """Register ``evaluate-perception`` on the ``scl`` sub-command parser."""
-    from scl.core.arguments import positive_int
-    from scl.sim.sensors import DEFAULT_PRESET, SENSOR_PRESETS
-
-    ev = sub.add_parser(
-        "evaluate-perception",
-        help="measure segmentation, classification, pose and correspondence on a dataset",
-    )
-    ev.add_argument("--data", required=True, help="held-out dataset folder")
-    ev.add_argument("--weights", default=None, help="folder with segmenter/classifier weights")
-    ev.add_argument("--limit", type=positive_int, default=None, help="first N scenes only")
-    ev.add_argument("--oracle", choices=("none", "masks", "classes", "full"), default="none")
-    ev.add_argument("--noise-seed", type=int, default=EVAL_NOISE_SEED)
-    ev.add_argument(
-        "--sensors",
-        choices=tuple(SENSOR_PRESETS),
-        default=DEFAULT_PRESET,
-        help="sensor preset the stored renders are seen through (default: realistic)",
-    )
-    ev.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads")
-    ev.add_argument(
-        "--no-refine", action="store_true", help="ablation: keep the segmenter's instances"
-    )
-    ev.add_argument("--out", default=None, help="also write the summary JSON here")
-    ev.add_argument("--json", action="store_true", help="print only the summary JSON")
-    ev.set_defaults(func=run_evaluate)
-
-
-def run_evaluate(args: argparse.Namespace) -> int:
-    import torch
-
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    if args.oracle in ("classes", "full") and args.weights is None:
-        try:
-            models = PerceptionModels.load(None)
-        except PerceptionError:
-            models = PerceptionModels(None, None)
-    else:
-        models = PerceptionModels.load(args.weights)
-    config = PerceptionConfig(refine=None) if args.no_refine else PerceptionConfig()
-    summary = evaluate_perception(
-        Path(args.data),
-        models,
-        limit=args.limit,
-        oracle=args.oracle,
-        noise_seed=args.noise_seed,
-        config=config,
-        progress=not args.json,
-        sensors=args.sensors,
-    )
-    summary["command"] = "scl " + " ".join(sys.argv[1:]) if sys.argv[1:] else None
-    summary["refine"] = not args.no_refine
-    text = json.dumps(summary, indent=1)
-    if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(text + "\n")
-    if args.json:
-        print(text)
-    else:
-        s = summary
-        print(
-            f"{s['data']}: {s['scenes']} scenes / {s['observations']} observations "
-            f"(oracle={s['oracle']})\n"
-            f"  instance recovery IoU>=0.5: {s['instance_recovery_iou50']:.4f} "
-            f"({s['objects_recovered']}/{s['objects_seen']}), false detections per "
-            f"observation {s['false_detections_per_observation']:.3f}\n"
-            + "".join(
-                f"    {kind}: recovery {k['instance_recovery_iou50']:.4f} of {k['objects_seen']}, "
-                f"false/observation {k['false_detections_per_observation']:.3f}, classes "
-                f"{k['classification_accuracy']:.4f}\n"
-                for kind, k in s["by_observation"].items()
-            )
-            + f"  classification accuracy: {s['classification_accuracy']:.4f} (classifier alone "
-            f"{s['classifier_only_accuracy']:.4f})\n"
-            f"  position error median {1000 * s['position_error_m'].get('median', np.nan):.2f} mm"
-            f", p95 {1000 * s['position_error_m'].get('p95', np.nan):.2f} mm\n"
-            f"  sym. orientation error median "
-            f"{s['orientation_error_sym'].get('median', np.nan):.4f}"
-            f", p95 {s['orientation_error_sym'].get('p95', np.nan):.4f}\n"
-            f"  correspondence accuracy {s['correspondence']['accuracy']:.4f} "
-            f"({s['correspondence']['target_objects']} target objects)\n"
-            f"  seconds per observation: "
-            + ", ".join(
-                f"{k} {v.get('mean', np.nan):.3f}" for k, v in s["seconds_per_observation"].items()
-            )
-        )
-    return 0

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from scl.core.geometry import Pose, quat_distance
+from scl.core.outputs import write_text_atomic
 from scl.core.scene import SceneSpec
 from scl.objects.symmetry import symmetric_orientation_error
 from scl.planning.plan import Plan, plan_to_dict
@@ -218,15 +219,12 @@ def write_result(
     path."""
     path = Path(path)
     doc = {**result_to_dict(result, plan, timing_s), **(overrides or {})}
-    text = json.dumps(doc, indent=1, allow_nan=False) + "\n"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(path)
-    return path
+    return write_text_atomic(path, json.dumps(doc, indent=1, allow_nan=False) + "\n")
 
 
-def mean_std(values: Sequence[float]) -> dict[str, float]:
+def mean_std(values: Sequence[float]) -> dict[str, float | None]:
+    """Mean and standard deviation; ``None`` for both when there are no values (JSON has no
+    NaN)."""
     if not values:
-        return {"mean": math.nan, "std": math.nan}
+        return {"mean": None, "std": None}
     return {"mean": float(np.mean(values)), "std": float(np.std(values))}

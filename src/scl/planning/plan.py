@@ -40,6 +40,7 @@ import numpy as np
 
 from scl.core.errors import SclError
 from scl.core.geometry import QUAT_UNIT_TOLERANCE, Pose
+from scl.core.outputs import write_text_atomic
 from scl.core.scene import SHAPE_NAMES
 
 __all__ = [
@@ -362,11 +363,7 @@ def write_plan(plan: Plan, path: str | Path) -> Path:
     path = Path(path)
     text = plan_to_json(plan)
     plan_from_dict(json.loads(text), source=str(path))  # never write an invalid plan
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(path)
-    return path
+    return write_text_atomic(path, text)
 
 
 def plan_obstacles(plan: Plan) -> dict[int, tuple[str, Pose]]:

@@ -107,7 +107,7 @@ class GeneratorConfig:
         klo, khi = self.levels
         if not (1 <= klo <= khi):
             raise ValueError(f"levels range {klo}-{khi} must satisfy 1 <= A <= B")
-        if klo > hi:
+        if klo > lo:  # the object count is drawn first: every draw must allow klo levels
             raise ValueError(f"{klo} levels need at least {klo} objects, range is {lo}-{hi}")
         if self.level_caps is not None:
             if any(c < 1 for c in self.level_caps):

@@ -32,7 +32,8 @@ def ensure_cache(data_dir: Path, seed: int, workers: int, progress: bool, sensor
 
 def add_train_parser(sub) -> None:
     """Register ``train`` on the ``scl`` sub-command parser."""
-    from scl.core.arguments import base_seed, positive_int
+    from scl.core.arguments import base_seed, positive_float, positive_int
+    from scl.core.outputs import Output
 
     train = sub.add_parser(
         "train", help="train a perception network (segmenter, classifier) on a dataset"
@@ -45,11 +46,13 @@ def add_train_parser(sub) -> None:
     train.add_argument("--out", required=True, help="weights file (*.safetensors); resumable")
     train.add_argument("--steps", type=positive_int, default=None)
     train.add_argument("--batch-size", type=positive_int, default=None)
-    train.add_argument("--lr", type=float, default=1e-3)
+    train.add_argument("--lr", type=positive_float, default=1e-3)
     train.add_argument("--num-points", type=positive_int, default=None)
     train.add_argument("--eval-every", type=positive_int, default=250)
     train.add_argument("--seed", type=base_seed, default=0)
-    train.add_argument("--noise-seed", type=int, default=0, help="sensor-noise stream of caches")
+    train.add_argument(
+        "--noise-seed", type=base_seed, default=0, help="sensor-noise stream of caches"
+    )
     train.add_argument(
         "--sensors",
         choices=("realistic", "ideal"),
@@ -67,7 +70,9 @@ def add_train_parser(sub) -> None:
         help="segmenter: xyz only, no colour input features",
     )
     train.add_argument("--quiet", action="store_true")
-    train.set_defaults(func=run_train)
+    train.set_defaults(
+        func=run_train, outputs={"out": Output("file", ".safetensors")}, resumable=True
+    )
 
 
 def run_train(args: argparse.Namespace) -> int:

@@ -24,7 +24,9 @@ from numpy.typing import NDArray
 
 from scl.core.errors import DatasetError
 from scl.core.observation import BACKGROUND_ID, Observation
+from scl.core.parallel import worker_count
 from scl.core.scene import SceneSpec
+from scl.data.storage import require_observations
 from scl.perception.fusion import FusedCloud, FusionConfig, fuse_observation
 
 CACHE_FORMAT = "scl.perception-cache/1"
@@ -143,6 +145,7 @@ def _num_scenes(data_dir: Path) -> int:
     scenes = sorted((Path(data_dir) / "scenes").glob("*.json"))
     if not scenes:
         raise DatasetError(f"{data_dir}: no scenes (not a dataset folder?)")
+    require_observations(data_dir, "train on")
     return len(scenes)
 
 
@@ -163,6 +166,7 @@ def build_cache(
         if limit is not None:
             n = min(n, limit)
         jobs += [(str(d), i, seed, sensors) for i in range(n)]
+    workers = worker_count(workers, len(jobs))
     clouds: list[LabelledCloud] = []
     bar = None
     if progress:

@@ -21,10 +21,15 @@ import time
 from pathlib import Path
 from typing import Any
 
+from scl.core.arguments import (
+    base_seed,
+    length_m,
+    positive_float,
+    positive_int,
+    probability,
+)
 from scl.core.errors import DatasetError, SclError
-
-EVAL_NOISE_SEED = 7_000_001
-"""Sensor-noise stream of held-out evaluation (the training streams use small seeds)."""
+from scl.data.seeds import EVAL_NOISE_SEED
 
 _MINE = ("dependency", "mlp-baseline")
 
@@ -62,9 +67,11 @@ def feature_source(args: argparse.Namespace, noise_seed: int):
 
 def _add_feature_options(p: argparse.ArgumentParser, train: bool) -> None:
     if not train:  # `train` already has --workers / --noise-seed
-        p.add_argument("--workers", type=int, default=1, help="feature-extraction processes")
         p.add_argument(
-            "--noise-seed", type=int, default=EVAL_NOISE_SEED, help="sensor-noise stream"
+            "--workers", type=positive_int, default=1, help="feature-extraction processes"
+        )
+        p.add_argument(
+            "--noise-seed", type=base_seed, default=EVAL_NOISE_SEED, help="sensor-noise stream"
         )
     p.add_argument("--features", choices=("perceived", "gt"), default="perceived")
     p.add_argument("--classifier", help="classifier weights (default: shipped)")
@@ -76,7 +83,7 @@ def _add_feature_options(p: argparse.ArgumentParser, train: bool) -> None:
         help="perceived features: 'masks' replaces the segmenter by simulator masks",
     )
     p.add_argument("--weights-label", help="how to describe the perception weights")
-    p.add_argument("--limit", type=int, default=None, help="first N scenes of each folder")
+    p.add_argument("--limit", type=positive_int, default=None, help="first N scenes of each folder")
 
 
 def extend_train_parser(train: argparse.ArgumentParser) -> None:
@@ -90,12 +97,16 @@ def extend_train_parser(train: argparse.ArgumentParser) -> None:
     g = train.add_argument_group("dependency / mlp-baseline")
     g.add_argument("--config", choices=("paper", "light"), default="light", help="network size")
     g.add_argument("--residual", action="store_true", help="linear skip in each GATv2 layer")
-    g.add_argument("--epochs", type=int, default=None)
-    g.add_argument("--pos-weight", type=float, default=None, help="default: negatives/positives")
-    g.add_argument("--translate", type=float, default=0.05, help="xy augmentation (m)")
-    g.add_argument("--lift", type=float, default=0.0, help="z augmentation (m)")
-    g.add_argument("--centroid-noise", type=float, default=0.0, help="centroid jitter std (m)")
-    g.add_argument("--patience", type=int, default=None, help="early stop after N flat epochs")
+    g.add_argument("--epochs", type=positive_int, default=None)
+    g.add_argument(
+        "--pos-weight", type=positive_float, default=None, help="default: negatives/positives"
+    )
+    g.add_argument("--translate", type=length_m, default=0.05, help="xy augmentation (m)")
+    g.add_argument("--lift", type=length_m, default=0.0, help="z augmentation (m)")
+    g.add_argument("--centroid-noise", type=length_m, default=0.0, help="centroid jitter std (m)")
+    g.add_argument(
+        "--patience", type=positive_int, default=None, help="early stop after N flat epochs"
+    )
     g.add_argument(
         "--mlp-target",
         choices=("plan-step", "any-valid"),
@@ -115,7 +126,9 @@ def extend_train_parser(train: argparse.ArgumentParser) -> None:
         help="extra training folder whose node features are ground-truth-derived (simulator "
         "masks and poses, same classifier); repeatable; validation stays on --features",
     )
-    g.add_argument("--gt-limit", type=int, default=None, help="first N scenes of each --gt-data")
+    g.add_argument(
+        "--gt-limit", type=positive_int, default=None, help="first N scenes of each --gt-data"
+    )
     original = train.get_default("func")
 
     def dispatch(args: argparse.Namespace) -> int:
@@ -230,7 +243,7 @@ def add_evaluate_graph_parser(sub) -> None:
     )
     p.add_argument("--data", action="append", required=True, help="dataset folder (repeatable)")
     p.add_argument("--weights", default=None, help="dependency weights (default: shipped)")
-    p.add_argument("--threshold", type=float, default=None, help="override t*")
+    p.add_argument("--threshold", type=probability, default=None, help="override t* (0-1)")
     p.add_argument("--no-repair", action="store_true", help="score raw thresholded graphs")
     p.add_argument("--json", action="store_true", help="print only the JSON summary")
     p.add_argument("--quiet", action="store_true")
@@ -263,6 +276,8 @@ def run_evaluate_graph(args: argparse.Namespace) -> int:
     }
     for d in args.data:
         graphs = _load_many([d], source, args.workers, args.limit, progress)
+        if not graphs:
+            raise DatasetError(f"{d}: no scenes to evaluate")
         t0 = time.perf_counter()
         probs = predict_probabilities(predictor.model, graphs, predictor.encoder)
         infer_s = time.perf_counter() - t0
@@ -281,5 +296,5 @@ def run_evaluate_graph(args: argparse.Namespace) -> int:
                 f"{m.exact_levels_rate:.3f}, cycles {m.cycle_rate:.3f}, t*={threshold:g}",
                 file=sys.stderr if args.json else sys.stdout,
             )
-    print(json.dumps(report, indent=None if args.json else 1))
+    print(json.dumps(report, indent=None if args.json else 1, allow_nan=False))
     return 0

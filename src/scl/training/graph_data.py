@@ -47,6 +47,8 @@ from torch import Tensor
 from torch_geometric.data import Batch, Data
 
 from scl.core.errors import DatasetError
+from scl.core.parallel import worker_count
+from scl.data.storage import require_observations
 from scl.models.dependency import all_ordered_pairs, complete_graph_edges
 from scl.models.io import portable_path
 from scl.models.posenc import PositionalEncoder
@@ -391,11 +393,13 @@ def build_graph_cache(
 ) -> Path:
     """Compute the :class:`SceneGraph` of the (first ``limit``) complete indices of ``data_dir``,
     or reuse the cache of exactly those indices and that source."""
+    require_observations(data_dir, "compute node features from")
     indices = dataset_indices(Path(data_dir), limit)
     path = cache_file(Path(data_dir), source, indices)
     if path.exists():
         return path
     jobs = [(source, str(data_dir), i) for i in indices]
+    workers = worker_count(workers, len(jobs))
     bar = None
     if progress:
         from tqdm import tqdm
