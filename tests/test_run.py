@@ -6,12 +6,12 @@ import json
 
 import pytest
 
+from helpers import without_progress
 from scl.cli import main
 from scl.core.scene import write_scene
 from scl.planning.plan import read_plan
 from scl.scenes.generator import GeneratorConfig, StructureGenerator
 from scl.scenes.initial import generate_initial_layout
-from helpers import without_progress
 
 
 @pytest.fixture(scope="module")
