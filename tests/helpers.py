@@ -28,4 +28,3 @@ def without_progress(stderr: str) -> str:
         and "s/scene]" not in line
     ]
     return "\n".join(kept)
-
