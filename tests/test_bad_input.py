@@ -262,6 +262,34 @@ def test_an_interrupted_command_without_records_says_nothing_was_written(
     assert not list(empty_dir.iterdir())
 
 
+def test_an_interrupt_during_execution_cleans_up_before_the_world_closes(
+    empty_dir, scene_pair, monkeypatch, capsys
+):
+    """^C while the arm moves: the arm programs' clean-up runs while the physics client is
+    still connected, not later in the garbage collector ("Exception ignored in: <generator
+    ...>: pybullet.error: Not connected to physics server")."""
+    import gc
+
+    from scl.execution.executor import Episode
+
+    real_step = Episode._step
+
+    def interrupted_step(self):
+        if any(held is not None for held in self.holding.values()):  # mid-transfer
+            raise KeyboardInterrupt
+        real_step(self)
+
+    unraisable = []
+    monkeypatch.setattr(sys, "unraisablehook", unraisable.append)
+    monkeypatch.setattr(Episode, "_step", interrupted_step)
+    args = ["run", "--target", str(scene_pair / "target.json"), "--planner", "oracle"]
+    assert main([*args, "--out", "r.json"]) == 130
+    gc.collect()
+    assert unraisable == [], [str(u.exc_value) for u in unraisable]
+    assert errors_of(capsys)[-1] == "scl run: interrupted; no output was written"
+    assert not (empty_dir / "r.json").exists()
+
+
 # -- 7. plans that come out short ------------------------------------------------------------
 def _different_blocks(folder: Path) -> tuple[Path, Path]:
     write_scene(scene(obj(0, "cube", (0, 0, 0.015)), obj(1, "cube", (0.1, 0, 0.015))),

@@ -342,6 +342,10 @@ class Episode(PickPlaceMixin, TwoArmMixin, RecoveryMixin):
                 self._schedule(programs)
             except _BudgetExceededError as exc:
                 failure = str(exc)
+            finally:
+                # Run the programs' clean-up (``finally`` blocks that read the arms) now, while
+                # the cell is connected: after a ^C the garbage collector would run it later,
+                # on a closed physics client ("Exception ignored in: <generator ...>").
                 for gen in programs.values():
                     gen.close()
             for oid in self.retry_after:
