@@ -341,6 +341,19 @@ def test_a_capture_with_fewer_views_is_warned_about():
     ]
 
 
+def test_a_capture_whose_depth_is_all_zero_is_a_one_line_error(empty_dir, capsys):
+    """What a real camera gives when it sees nothing (defect 1)."""
+    import numpy as np
+    from PIL import Image
+
+    write_capture(_rendered_cube(), empty_dir / "cap")
+    for depth in (empty_dir / "cap").glob("camera_*/depth.png"):
+        Image.fromarray(np.zeros((32, 32), dtype=np.uint16)).save(depth)
+    args = ["plan", "--target", "cap", "--initial", "cap", "--out", "p.json"]
+    assert_refused(capsys, args, 1, "no object detected (0 of 3072 depth pixels valid)")
+    assert not (empty_dir / "p.json").exists()
+
+
 def test_a_capture_with_a_camera_folder_missing_is_refused(empty_dir, capsys):
     import shutil
 

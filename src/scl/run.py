@@ -324,6 +324,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         perception = PerceptionModels.load(args.weights)
     t1 = time.perf_counter()
+    _say(True, f"executing the plan ({len(plan.steps)} steps) with the simulated robot")
     outcome = build(
         plan,
         target,
