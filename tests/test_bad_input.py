@@ -71,6 +71,18 @@ def usage_error(capsys, args, *needles):
         assert needle in lines[0], (args, lines[0])
 
 
+def test_an_error_is_the_only_line_on_stderr(empty_dir):
+    """No banner from a dependency (PyBullet prints its build time when first imported)."""
+    result = subprocess.run(
+        [sys.executable, "-m", "scl.cli", "plan", "--target", "nope.json", "--out", "p.json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert result.returncode == 1 and result.stdout == ""
+    assert result.stderr == "scl plan: error: nope.json: no such scene file or capture folder\n"
+
+
 # -- 2. --workers ---------------------------------------------------------------------------
 def test_workers_are_capped_at_the_tasks_and_cpus(empty_dir):
     result = subprocess.run(

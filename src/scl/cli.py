@@ -25,6 +25,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+import scl.sim  # noqa: F401  (first, so that PyBullet is imported without its banner)
 from scl.core.arguments import base_seed, float_between, int_between, positive_int
 from scl.core.errors import SclError
 from scl.core.outputs import Output, OutputError, check_outputs
