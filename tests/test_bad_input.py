@@ -83,6 +83,23 @@ def test_an_error_is_the_only_line_on_stderr(empty_dir):
     assert result.stderr == "scl plan: error: nope.json: no such scene file or capture folder\n"
 
 
+def test_an_unexpected_error_is_one_line_unless_debug(empty_dir, scene_pair, monkeypatch, capsys):
+    import scl.run as run_module
+
+    def defect(*args, **kwargs):
+        raise ZeroDivisionError("division by zero\nsecond line")
+
+    monkeypatch.setattr(run_module, "make_plan", defect)
+    args = ["plan", "--target", str(scene_pair / "target.json"), "--out", "p.json"]
+    assert main(args) == 70
+    assert errors_of(capsys) == [
+        "scl plan: internal error: ZeroDivisionError: division by zero (rerun with scl --debug "
+        "for the traceback, and please report it)"
+    ]
+    with pytest.raises(ZeroDivisionError):
+        main(["--debug", *args])
+
+
 # -- 2. --workers ---------------------------------------------------------------------------
 def test_workers_are_capped_at_the_tasks_and_cpus(empty_dir):
     result = subprocess.run(

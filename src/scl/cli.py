@@ -125,6 +125,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="scl", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
+    parser.add_argument(
+        "--debug", action="store_true", help="show the Python traceback of an unexpected error"
+    )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     gen = sub.add_parser("generate", help="generate a dataset of stable multi-level structures")
@@ -237,6 +240,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"scl {args.command}: {_interrupted_message(args)}", file=sys.stderr)
         return 130
+    except Exception as exc:  # a defect of scl, not of the input: one line unless --debug
+        if args.debug:
+            raise
+        first = str(exc).splitlines()[0] if str(exc) else ""
+        print(
+            f"scl {args.command}: internal error: {type(exc).__name__}: {first} (rerun with "
+            "scl --debug for the traceback, and please report it)",
+            file=sys.stderr,
+        )
+        return 70  # EX_SOFTWARE
 
 
 if __name__ == "__main__":
