@@ -90,3 +90,13 @@ def test_a_negative_seed_is_refused_up_front(tmp_path, capsys):
         err = capsys.readouterr().err.strip()
         assert err.endswith("argument --seed: must be >= 0, got -1") and "\n" not in err, err
         assert not out.exists()
+
+
+def test_demo_takes_the_scene_size_and_the_arms(tmp_path, capsys):
+    out = tmp_path / "demo"
+    args = ["demo", "--out", str(out), "--objects", "3-4", "--levels", "2", "--robots", "2"]
+    assert main([*args, "--open-loop", "--quiet"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert 3 <= metrics["objects"] <= 4 and metrics["levels"] == 2 and metrics["robots"] == 2
+    assert metrics["closed_loop"] is False and (out / "index.html").exists()
+    assert "... " not in capsys.readouterr().err  # --quiet: no stage lines

@@ -15,7 +15,8 @@ Usage:
             [--closed-loop] --out result.json
     scl evaluate --planner scl|oracle --num-scenes N [--objects 8-10] [--levels 3-3] --seed S
                  [--robots 1|2] [--closed-loop] [--json] [--out DIR (episodes; resumable)]
-    scl demo [--out scl-demo] [--seed 0] [--open-loop]
+    scl demo [--out scl-demo] [--seed 0] [--open-loop] [--objects A-B] [--levels A-B]
+             [--robots 1|2] [--quiet]
 """
 
 from __future__ import annotations
@@ -117,6 +118,10 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         closed_loop=not args.open_loop,
         sensors=args.sensors,
         colors=args.colors,
+        objects=args.objects,
+        levels=args.levels,
+        robots=args.robots,
+        progress=not args.quiet,
     )
     return 0
 
@@ -194,6 +199,9 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument(
         "--open-loop", action="store_true", help="no re-observation and correction after places"
     )
+    add_range_arguments(demo)
+    demo.add_argument("--robots", type=int, choices=(1, 2), default=1, help="one arm or two")
+    demo.add_argument("--quiet", action="store_true", help="no stage lines on stderr")
     from scl.run import add_sensing_arguments
 
     add_sensing_arguments(demo)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import html
 import json
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -92,6 +93,11 @@ def _render_scene(scene: SceneSpec, center_xy, path: Path) -> None:
         world.close()
 
 
+def _say(progress: bool, text: str) -> None:
+    if progress:
+        print(f"... {text}", file=sys.stderr, flush=True)
+
+
 def run_demo(
     out: Path,
     seed: int = 0,
@@ -99,18 +105,27 @@ def run_demo(
     closed_loop: bool = True,
     sensors: str = "realistic",
     colors: str = "random",
+    *,
+    objects: tuple[int, int] = (8, 10),
+    levels: tuple[int, int] = (3, 3),
+    robots: int = 1,
+    progress: bool = True,
 ) -> dict:
     """Run the demo and write its report to ``out``; returns the printed metrics. ``weights``:
     a folder with the three weight files instead of the shipped ones; ``closed_loop``: re-observe
     with the cameras after every place and correct (else open loop); ``sensors`` and
-    ``colors``: the camera preset and the block colours (:class:`scl.run.Sensing`)."""
+    ``colors``: the camera preset and the block colours (:class:`scl.run.Sensing`);
+    ``objects``, ``levels``: the generated structure's ranges; ``robots``: one arm or two;
+    ``progress``: say each stage on stderr."""
+    _say(progress, "loading the models")
     models = MethodModels.load(weights)
     sensing = Sensing(sensors, colors, seed)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     rng = np.random.default_rng([seed, 7])
     noise = sensing.preset().noise
-    with StructureGenerator(GeneratorConfig()) as gen:
+    _say(progress, "generating a structure and its initial layout; rendering both")
+    with StructureGenerator(GeneratorConfig(objects=objects, levels=levels)) as gen:
         generated = gen.generate(scene_seed(seed, "test", 0))
         target = generated.scene
         initial = generate_initial_layout(
@@ -137,6 +152,7 @@ def run_demo(
     write_scene(target, out / "target.json")
     write_scene(initial, out / "initial.json")
 
+    _say(progress, "perceiving both scenes, predicting the dependency graph, planning")
     outcome = plan_from_observations(observations["target"], observations["initial"], models)
     plan = outcome.plan
     left_out = [
@@ -146,10 +162,12 @@ def run_demo(
     write_plan(plan, out / "plan.json")
     t_plan = time.perf_counter()
 
+    _say(progress, f"building with {robots} simulated arm(s) ({len(plan.steps)} steps)")
     done = build(
         plan,
         target,
         initial,
+        robots=robots,
         closed_loop=closed_loop,
         perception=models.perception,
         seed=seed,
@@ -186,6 +204,7 @@ def run_demo(
         "position_error_mean_m": _mean([o.position_error for o in result.objects], 5),
         "orientation_error_sym_mean": _mean([o.orientation_error_sym for o in result.objects], 5),
         "closed_loop": closed_loop,
+        "robots": robots,
         **sensing.to_dict(),
         "observations": done.observations,
         "corrections": result.count("correction"),
