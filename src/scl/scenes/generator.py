@@ -115,6 +115,11 @@ class GeneratorConfig:
             if len(self.level_caps) < khi:
                 raise ValueError(f"{len(self.level_caps)} level caps given for up to {khi} levels")
 
+    @property
+    def physics(self) -> PhysicsSettings:
+        """The settings of the drop and the stability test."""
+        return PhysicsSettings(self.drop_s, self.settle_s, self.hold_s, self.acceptance_margin)
+
 
 @dataclass(frozen=True)
 class GenerationResult:
@@ -393,33 +398,11 @@ class StructureGenerator:
     def _check_in_sim(self, built: _Attempt, num_levels: int, seed: int, attempt: int):
         cfg = self.config
         objects = tuple(ObjectSpec(p.object_id, p.cls.name, p.pose) for p in built.placements)
-        world = self.world
-        world.reset()
-        world.spawn_scene(SceneSpec(objects))
-        dropped = drop(world, cfg.drop_s)
-        if not dropped.ok:
-            return "collapsed_on_drop"
-        # The scene's poses are the rest poses after the drop, rounded as the file stores them;
-        # the stability test starts from exactly those, in a fresh world, so reloading the file
-        # replays the very test that certified it (PyBullet is deterministic).
-        at_rest = as_stored(
-            SceneSpec(tuple(ObjectSpec(o.id, o.shape, dropped.poses[o.id]) for o in objects))
-        )
-        objects = at_rest.objects
-        world.reset()
-        world.spawn_scene(at_rest)
-        report = check_stability(
-            world,
-            settle_s=cfg.settle_s,
-            hold_s=cfg.hold_s,
-            position_tol_m=cfg.acceptance_margin * STABLE_POSITION_TOL_M,
-            orientation_tol=cfg.acceptance_margin * STABLE_ORIENTATION_TOL,
-        )
-        if not report.stable:
-            return "unstable"
-        deps = support_graph(world)
+        outcome = certify_in_sim(self.world, objects, cfg.physics)
+        if isinstance(outcome, str):
+            return outcome
+        deps, levels = outcome.dependencies, outcome.levels
         ids = [p.object_id for p in built.placements]
-        levels = topological_levels(ids, deps)
         if 1 + max(levels.values()) != num_levels:
             return "level_mismatch"
         intended = tuple(sorted((p.object_id, s) for p in built.placements for s in p.supports))
@@ -431,11 +414,75 @@ class StructureGenerator:
             "levels": [levels[i] for i in ids],
             "placed_levels": [p.level for p in built.placements],
             "orientations": [p.resting.name for p in built.placements],
-            "bridges": sorted(a for a in ids if sum(1 for d in deps if d[0] == a) >= 2),
+            "bridges": bridge_ids(ids, deps),
         }
-        scene = as_stored(SceneSpec(objects, tuple(deps), meta))
-        motion = max(report.max_settle_displacement_m, report.max_hold_displacement_m)
-        return scene, intended, motion
+        scene = as_stored(SceneSpec(outcome.objects, tuple(deps), meta))
+        return scene, intended, outcome.max_motion_m
+
+
+@dataclass(frozen=True)
+class PhysicsSettings:
+    """How a placed structure is certified in PyBullet (see :func:`certify_in_sim`); the
+    fields mean what the :class:`GeneratorConfig` fields of the same names mean."""
+
+    drop_s: float = 0.5
+    settle_s: float = 0.25
+    hold_s: float = 1.0
+    acceptance_margin: float = 0.5
+
+
+@dataclass(frozen=True)
+class Certified:
+    """A structure that came to rest and passed the stability test.
+
+    ``objects``: the rest poses, rounded as the scene file stores them; ``dependencies``: the
+    contact ground truth ``(a, b)``, *a rests on b*; ``levels``: topological level per id;
+    ``max_motion_m``: the largest displacement seen by the stability test.
+    """
+
+    objects: tuple[ObjectSpec, ...]
+    dependencies: list[tuple[int, int]]
+    levels: dict[int, int]
+    max_motion_m: float
+
+
+def certify_in_sim(
+    world: World, objects: tuple[ObjectSpec, ...], physics: PhysicsSettings
+) -> Certified | str:
+    """Drop just-placed ``objects`` in ``world``, then test the rest poses for stability and
+    read the ground truth from contacts. Returns the rejection reason (``collapsed_on_drop``,
+    ``unstable``) when the structure does not stand. Shared by every generator family."""
+    world.reset()
+    world.spawn_scene(SceneSpec(objects))
+    dropped = drop(world, physics.drop_s)
+    if not dropped.ok:
+        return "collapsed_on_drop"
+    # The scene's poses are the rest poses after the drop, rounded as the file stores them;
+    # the stability test starts from exactly those, in a fresh world, so reloading the file
+    # replays the very test that certified it (PyBullet is deterministic).
+    at_rest = as_stored(
+        SceneSpec(tuple(ObjectSpec(o.id, o.shape, dropped.poses[o.id]) for o in objects))
+    )
+    world.reset()
+    world.spawn_scene(at_rest)
+    report = check_stability(
+        world,
+        settle_s=physics.settle_s,
+        hold_s=physics.hold_s,
+        position_tol_m=physics.acceptance_margin * STABLE_POSITION_TOL_M,
+        orientation_tol=physics.acceptance_margin * STABLE_ORIENTATION_TOL,
+    )
+    if not report.stable:
+        return "unstable"
+    deps = support_graph(world)
+    levels = topological_levels([o.id for o in objects], deps)
+    motion = max(report.max_settle_displacement_m, report.max_hold_displacement_m)
+    return Certified(at_rest.objects, deps, levels, motion)
+
+
+def bridge_ids(ids: list[int], deps: list[tuple[int, int]]) -> list[int]:
+    """The objects that rest on two or more others (``meta["bridges"]``)."""
+    return sorted(a for a in ids if sum(1 for d in deps if d[0] == a) >= 2)
 
 
 def generate_scene(
