@@ -8,8 +8,11 @@ import pytest
 
 from helpers import obj, scene
 from scl.core.geometry import quat_from_axis_angle
+from scl.scenes import generator as generator_module
+from scl.scenes.generator import GeneratorConfig, StructureGenerator
 from scl.sim.physics_checks import check_stability
 from scl.sim.robustness import (
+    RobustStabilityReport,
     build_order,
     robust_stability,
 )
@@ -89,3 +92,32 @@ def test_build_order_is_bottom_up():
 def test_a_scene_without_dependencies_gets_those_of_its_exact_poses():
     report = robust_stability(TOWER.__class__(TOWER.objects), trials=1, seed=0)
     assert report.reference_dependencies == ((1, 0),) and report.passed
+
+
+def test_the_generator_keeps_robust_scenes_and_counts_not_robust_rejections(monkeypatch):
+    config = GeneratorConfig(objects=(4, 5), levels=(2, 2), robust_trials=2)
+    with StructureGenerator(config) as gen:
+        result = gen.generate(5)
+    assert result.scene.meta["robust_trials"] == 2
+    again = robust_stability(result.scene, trials=2, seed=(5, result.scene.meta["attempt"]))
+    assert again.passed
+    assert result.attempts == 1 + sum(result.rejections.values())
+
+    # Every first check fails: the generator must count it and try again.
+    calls: list[int] = []
+
+    def first_fails(scene, *, trials, seed, **kwargs) -> RobustStabilityReport:
+        calls.append(trials)
+        return RobustStabilityReport(len(calls) > 1, (), (), 0.005, 0.05)
+
+    monkeypatch.setattr(generator_module, "robust_stability", first_fails)
+    with StructureGenerator(config) as gen:
+        result = gen.generate(5)
+    assert result.rejections.get("not_robust") == 1 and calls == [2, 2]
+    assert result.attempts == 1 + sum(result.rejections.values())
+
+
+def test_off_by_default():
+    assert GeneratorConfig().robust_trials == 0
+    with pytest.raises(ValueError):
+        GeneratorConfig(robust_trials=-1)

@@ -39,6 +39,7 @@ from scl.sim.physics_checks import (
     support_graph,
     topological_levels,
 )
+from scl.sim.robustness import robust_stability
 from scl.sim.world import World
 
 GENERATOR_VERSION = "scl.scenes.generator/1"
@@ -79,6 +80,10 @@ class GeneratorConfig:
             file, which starts from rounded rest poses without the solver's warm contacts, passes
             the contract test (2 mm / 0.01) with room to spare.
         max_attempts: attempts before giving up on a seed.
+        robust_trials: when > 0, a scene is kept only if it also passes
+            :func:`~scl.sim.robustness.robust_stability` in this many perturbed rebuilds
+            (placements off by ±1 mm / 0.5°, friction 0.4–0.6; issue 20), else the attempt is
+            rejected as ``"not_robust"``. 0 (the default) leaves every seed's scene unchanged.
     """
 
     objects: tuple[int, int] = (8, 10)
@@ -99,8 +104,11 @@ class GeneratorConfig:
     drop_s: float = 0.5
     settle_s: float = 0.25
     hold_s: float = 1.0
+    robust_trials: int = 0
 
     def __post_init__(self) -> None:
+        if self.robust_trials < 0:
+            raise ValueError(f"robust_trials must be >= 0, got {self.robust_trials}")
         lo, hi = self.objects
         if not (1 <= lo <= hi):
             raise ValueError(f"objects range {lo}-{hi} must satisfy 1 <= A <= B")
@@ -416,8 +424,20 @@ class StructureGenerator:
             "orientations": [p.resting.name for p in built.placements],
             "bridges": bridge_ids(ids, deps),
         }
+        if cfg.robust_trials > 0:
+            meta["robust_trials"] = cfg.robust_trials
         scene = as_stored(SceneSpec(outcome.objects, tuple(deps), meta))
+        if cfg.robust_trials > 0 and not self._robust(scene, seed, attempt):
+            return "not_robust"
         return scene, intended, outcome.max_motion_m
+
+    def _robust(self, scene: SceneSpec, seed: int, attempt: int) -> bool:
+        """The robust-stability acceptance test, seeded by the scene's seed and attempt."""
+        trials = self.config.robust_trials
+        report = robust_stability(
+            scene, trials=trials, seed=(seed, attempt), stop_at_first_failure=True
+        )
+        return report.passed
 
 
 @dataclass(frozen=True)
