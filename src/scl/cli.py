@@ -3,6 +3,7 @@
 Usage:
     scl generate --num-scenes 100 --seed 0 --out data/train [--objects 8-10] [--levels 3-3]
                  [--workers 2] [--split train|val|test] [--no-initial] [--no-observations]
+                 [--family algorithm1|compact|mixed]
     scl train segmenter|classifier --data DIR [--data DIR2] [--val DIR] --out FILE.safetensors
     scl train dependency|mlp-baseline --data DIR [--val DIR] --out FILE.safetensors
                  [--config paper|light] [--residual] [--features perceived|gt] [--device cpu]
@@ -67,6 +68,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         initial=not args.no_initial,
         resolution=args.resolution,
         colors=args.colors,
+        family=args.family,
     )
     summary = generate_dataset(
         Path(args.out), settings, workers=args.workers, progress=not args.quiet
@@ -153,6 +155,14 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("random", "single", "class"),
         default="random",
         help="block colours: random per block (default), single, or class (one per class)",
+    )
+    gen.add_argument(
+        "--family",
+        choices=("algorithm1", "compact", "mixed"),
+        default="algorithm1",
+        help="structures: algorithm1 (default; the paper's generator), compact (touching "
+        "blocks: rows, walls, pyramids, colonnades, arches, towers, split levels) or mixed "
+        "(half and half, by a seeded draw per scene)",
     )
     gen.add_argument("--no-initial", action="store_true", help="skip initial layouts")
     gen.add_argument("--no-observations", action="store_true", help="skip camera renders")

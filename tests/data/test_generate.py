@@ -4,6 +4,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -109,3 +110,32 @@ def test_unwritable_out_is_a_one_line_error(tmp_path):
     result = scl("generate", "--num-scenes", "1", "--seed", "1", "--out", str(blocker / "sub"))
     assert result.returncode == 2  # an option refused before any work (like argparse's)
     assert f"{blocker} is a file, not a folder" in result.stderr
+
+
+def test_family_is_a_setting_of_the_dataset(tmp_path):
+    out = tmp_path / "d"
+    small = ["--num-scenes", "1", "--seed", "3", "--objects", "4-6", "--levels", "2-2", "--quiet"]
+    fast = ["--no-observations", "--no-initial", "--out", str(out)]
+    result = scl("generate", *small, "--family", "compact", *fast)
+    assert result.returncode == 0, result.stderr
+    scene = json.loads((out / "scenes" / "000000.json").read_text())
+    assert scene["meta"]["family"] == "compact" and scene["meta"]["num_levels"] == 2
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["settings"]["family"] == "compact"
+    refused = scl("generate", *small, *fast)  # the default family is algorithm1
+    assert refused.returncode != 0 and "different settings (family)" in refused.stderr
+    bad = scl("generate", *small, "--family", "igloo", *fast)
+    assert bad.returncode == 2 and "--family" in bad.stderr
+
+
+def test_datasets_from_before_families_resume_as_algorithm1(tmp_path):
+    settings = DatasetSettings(num_scenes=1, seed=1, resolution=32, observations=False)
+    generate_dataset(tmp_path, settings, progress=False)
+    manifest_path = tmp_path / "manifest.json"
+    manifest = json.loads(manifest_path.read_text())
+    del manifest["settings"]["family"]
+    manifest_path.write_text(json.dumps(manifest))
+    summary = generate_dataset(tmp_path, settings, progress=False)
+    assert summary.skipped_complete == 1
+    with pytest.raises(DatasetError, match="family"):
+        generate_dataset(tmp_path, replace(settings, family="mixed"), progress=False)

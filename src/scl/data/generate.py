@@ -1,8 +1,9 @@
 """Parallel, resumable dataset generation (``scl generate``).
 
 The parent process owns the manifest and the progress bar; each worker process owns one
-``StructureGenerator`` (one PyBullet client) and writes its indices itself, atomically. A killed
-run is resumed by running the same command again: complete indices are verified and skipped,
+generator of the dataset's family (:func:`scl.scenes.compact.make_generator`: Algorithm 1, the
+compact family or their mix; one PyBullet client) and writes its indices itself, atomically. A
+killed run is resumed by running the same command again: complete indices are verified and skipped,
 partial files are discarded and redone, and because every index has its own seed the result is
 the same as an uninterrupted run.
 """
@@ -27,7 +28,7 @@ from scl.core.outputs import write_text_atomic
 from scl.core.parallel import worker_count
 from scl.data.seeds import scene_seed
 from scl.data.storage import DATASET_FORMAT, DatasetPaths, SceneRecord, is_complete, write_record
-from scl.scenes.generator import GeneratorConfig, StructureGenerator
+from scl.scenes.compact import FAMILIES, SceneGenerator, check_family, make_generator
 from scl.scenes.initial import LayoutConfig, generate_initial_layout
 from scl.sim.sensors import COLOR_MODES, Appearance
 
@@ -50,6 +51,10 @@ class DatasetSettings:
     colors: str = "random"
     """Block colours of the renders (:class:`scl.sim.sensors.Appearance`): ``random`` per
     block (a block keeps its colour in its initial layout), ``single`` or ``class``."""
+    family: str = "algorithm1"
+    """Structure generator family (:data:`scl.scenes.compact.FAMILIES`): ``algorithm1``, the
+    ``compact`` family (touching blocks: rows, walls, pyramids, …) or ``mixed`` (half and half,
+    by a seeded draw per scene)."""
 
     def content_key(self) -> dict[str, Any]:
         d = asdict(self)
@@ -68,8 +73,10 @@ def _validate(settings: DatasetSettings, workers: int) -> None:
         raise DatasetError(f"--resolution must be >= 16, got {settings.resolution}")
     if settings.colors not in COLOR_MODES:
         raise DatasetError(f"--colors must be one of {', '.join(COLOR_MODES)}: {settings.colors!r}")
+    if settings.family not in FAMILIES:
+        raise DatasetError(f"--family must be one of {', '.join(FAMILIES)}: {settings.family!r}")
     try:
-        GeneratorConfig(objects=settings.objects, levels=settings.levels)
+        check_family(settings.family, settings.objects, settings.levels)
     except ValueError as exc:
         raise DatasetError(str(exc)) from None
 
@@ -95,6 +102,7 @@ def _prepare_folder(out: Path, settings: DatasetSettings) -> DatasetPaths:
             raise DatasetError(f"{paths.manifest}: not a {DATASET_FORMAT} dataset")
         want = settings.content_key()
         have = {k: v for k, v in stored.items() if k != "num_scenes"}
+        have.setdefault("family", "algorithm1")  # datasets made before families existed
         if have != want:
             diff = sorted(k for k in want if have.get(k) != want[k])
             raise DatasetError(
@@ -115,14 +123,10 @@ def _worker_init(settings: DatasetSettings, out: str) -> None:
     # One generator (one PyBullet client) per worker process, kept for its lifetime.
     _WORKER["settings"] = settings
     _WORKER["paths"] = DatasetPaths(Path(out))
-    _WORKER["generator"] = StructureGenerator(
-        GeneratorConfig(objects=settings.objects, levels=settings.levels)
-    )
+    _WORKER["generator"] = make_generator(settings.family, settings.objects, settings.levels)
 
 
-def produce_record(
-    generator: StructureGenerator, settings: DatasetSettings, index: int
-) -> SceneRecord:
+def produce_record(generator: SceneGenerator, settings: DatasetSettings, index: int) -> SceneRecord:
     """Generate index ``index`` of a dataset: structure, layout and observations."""
     from scl.sim.camera import default_rig
 

@@ -730,6 +730,17 @@ class MixedGenerator:
         self.close()
 
 
+def check_family(family: str, objects: tuple[int, int], levels: tuple[int, int]) -> None:
+    """Raise ``ValueError`` where :func:`make_generator` would refuse these arguments (an
+    unknown family, ranges the family cannot build); builds no world."""
+    if family not in FAMILIES:
+        raise ValueError(f"unknown generator family {family!r}; use one of {', '.join(FAMILIES)}")
+    if family in ("algorithm1", "mixed"):
+        GeneratorConfig(objects=objects, levels=levels)
+    if family in ("compact", "mixed"):
+        CompactConfig(objects=objects, levels=levels)
+
+
 def make_generator(
     family: str,
     objects: tuple[int, int] = (8, 10),
@@ -738,14 +749,13 @@ def make_generator(
 ) -> SceneGenerator:
     """A generator of ``family`` (one of :data:`FAMILIES`) for these object and level ranges.
     Raises ``ValueError`` for an unknown family or ranges the family cannot build."""
+    check_family(family, objects, levels)
     if family == "algorithm1":
         return StructureGenerator(GeneratorConfig(objects=objects, levels=levels), world)
     if family == "compact":
         return CompactGenerator(CompactConfig(objects=objects, levels=levels), world)
-    if family == "mixed":
-        return MixedGenerator(
-            GeneratorConfig(objects=objects, levels=levels),
-            CompactConfig(objects=objects, levels=levels),
-            world=world,
-        )
-    raise ValueError(f"unknown generator family {family!r}; use one of {', '.join(FAMILIES)}")
+    return MixedGenerator(
+        GeneratorConfig(objects=objects, levels=levels),
+        CompactConfig(objects=objects, levels=levels),
+        world=world,
+    )
