@@ -5,9 +5,10 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
-  # libgl/libusb are runtime libraries some optional geometry packages need; harmless if present.
+  # libusb: a runtime library some optional geometry packages need; chromium: the report's
+  # browser test (tests/report) and its screenshots. Harmless if present.
   need=""
-  for pkg in libusb-1.0-0; do
+  for pkg in libusb-1.0-0 chromium; do
     dpkg -s "$pkg" >/dev/null 2>&1 || need="$need $pkg"
   done
   if [ -n "$need" ]; then

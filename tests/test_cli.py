@@ -71,6 +71,12 @@ def test_demo_runs_the_whole_pipeline(tmp_path):
     plan = read_plan(out / "plan.json")
     assert plan.planner == "scl" and plan.timing_s["perception"] > 0
     assert "completion" in result.stdout
+    from scl.report.browser import check_page, chromium
+
+    if chromium() is not None:  # the report in a real browser (tests/report for the pieces)
+        check = check_page(out / "index.html")
+        assert check["broken"] == [] and check["errors"] == [] and check["undrawn"] == []
+        assert check["views"] == 2 and check["images"] >= 5, check
 
 
 def test_a_negative_seed_is_refused_up_front(tmp_path, capsys):

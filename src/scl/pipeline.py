@@ -124,6 +124,10 @@ class MethodOutcome:
     initial_objects: list[DetectedObject]
     matching: Matching
     timing_s: dict[str, float] = field(default_factory=dict)
+    target_perception: PerceptionResult | None = None
+    """What perception made of the target images (the fused cloud and its segments), for
+    reports; ``target_objects`` are its objects with the inventory's classes."""
+    initial_perception: PerceptionResult | None = None
 
 
 def _perceive(
@@ -204,4 +208,4 @@ def plan_from_observations(
         "planning": t4 - t3,
     }
     plan = replace(plan, timing_s=timing)
-    return MethodOutcome(plan, targets, initials, matching, timing)
+    return MethodOutcome(plan, targets, initials, matching, timing, target_result, initial_result)

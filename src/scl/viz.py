@@ -57,6 +57,18 @@ def montage(rows: Sequence[Sequence[NDArray[np.uint8]]], gap_px: int = 4) -> NDA
     return out
 
 
+def side_by_side(images: Sequence[NDArray[np.uint8]], gap_px: int = 6) -> NDArray[np.uint8]:
+    """RGB images of one height (and any widths) in a row, with white gaps."""
+    h = images[0].shape[0]
+    width = sum(im.shape[1] for im in images) + gap_px * (len(images) - 1)
+    out = np.full((h, width, 3), 255, np.uint8)
+    x = 0
+    for image in images:
+        out[:, x : x + image.shape[1]] = image
+        x += image.shape[1] + gap_px
+    return out
+
+
 def save_png(image: NDArray[np.uint8], path) -> None:
     from PIL import Image
 
