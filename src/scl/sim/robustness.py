@@ -13,9 +13,9 @@ scene several times, each *trial* a fresh world in which
   ``friction_range``.
 
 A trial passes when, after the last block and a hold, no block has moved more than the
-tolerances from the pose where it came to rest after its own release (nor slid or toppled while
-being released), and the contact dependency graph is the scene's. The scene passes when every
-trial passes.
+tolerances from the pose where it came to rest after its own release, no block came to rest
+further than them from where it was released (it slid or toppled), and the contact dependency
+graph is the scene's. The scene passes when every trial passes.
 
 **The perturbation model.** x, y and the three angles are perturbed freely; z is not: a
 perturbed block is moved along z (and, only if it would cut into a neighbour, out along the
@@ -30,7 +30,8 @@ bound, and uniform draws put as much weight at the bound as at the centre.
 **Friction.** ``friction_range`` is the range of PyBullet's per-body lateral friction parameter,
 the value the rest of the project calls "friction 0.5" (:data:`scl.sim.world.LATERAL_FRICTION`),
 so the nominal world sits in the middle of the range. Bullet multiplies the two bodies'
-parameters at a contact: the nominal contact coefficient is 0.25 and the range gives 0.16–0.36.
+parameters at a contact (measured: a cube sliding on the table, 0.5 on both, decelerates at
+0.26 g): the nominal contact coefficient is 0.25 and the range gives 0.16–0.36.
 ``friction_model="contact"`` instead makes each contact's coefficient the geometric mean of
 two draws from the range (each body gets the square root of its draw).
 
@@ -44,7 +45,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -94,9 +95,13 @@ class RobustTrial:
     """One perturbed build of a scene.
 
     ``max_displacement_m``/``max_rotation_rad``: the largest motion of any block away from the
-    pose where it came to rest; ``seat_displacement_m``/``seat_rotation_rad``: the largest motion
-    of a block from its (perturbed) release pose to its rest pose. A failing trial stops at the
-    failure, so its figures are those at that moment. ``first_mover``: the block that first
+    pose where it came to rest (checked while later blocks are placed and during the hold);
+    ``seat_displacement_m``/``seat_rotation_rad``: the largest distance of a block's rest pose
+    from its (perturbed) release pose, judged by the same tolerances once it has come to rest;
+    ``seat_peak_rotation_rad``: the largest swing on the way (reported, not judged: Bullet's
+    contact manifold forms over a few steps, so a block landing flat from 1 mm rocks by up to
+    ~0.03 rad and comes back). A failing trial stops at the failure, so its figures are those
+    at that moment. ``first_mover``: the block that first
     exceeded a tolerance (``None`` when none did, also when only the graph changed), and
     ``phase`` when: ``"release of <id>"`` or ``"hold"``."""
 
@@ -107,6 +112,7 @@ class RobustTrial:
     max_rotation_rad: float
     seat_displacement_m: float
     seat_rotation_rad: float
+    seat_peak_rotation_rad: float = 0.0
     first_mover: int | None = None
     phase: str = ""
     table_friction: float = 0.0
@@ -160,29 +166,53 @@ class _Watch:
     max_rotation_rad: float = 0.0
     seat_displacement_m: float = 0.0
     seat_rotation_rad: float = 0.0
+    seat_peak_rotation_rad: float = 0.0
     failed_object: int | None = None
     phase: str = ""
-    seen: set[int] = field(default_factory=set)
 
-    def update(self, references: dict[int, Pose], now: dict[int, Pose], seating: int | None, phase):
-        """Measure every block against its reference pose; ``seating`` is the block being
-        released (measured from its release pose). True when some block went too far."""
-        worst_ratio, worst_id = 0.0, None
-        for oid, ref in references.items():
+    def _ratio(self, dp: float, dq: float) -> float:
+        return max(dp / self.position_tol_m, dq / self.rotation_tol_rad)
+
+    def _fail(self, object_id: int, phase: str) -> bool:
+        self.failed_object, self.phase = object_id, phase
+        return True
+
+    def rested(
+        self,
+        rest: dict[int, Pose],
+        now: dict[int, Pose],
+        phase: str,
+        releasing: tuple[int, Pose] | None = None,
+    ) -> bool:
+        """Measure every block that has come to rest against its rest pose. True when one went
+        too far. The first mover is the block furthest out relative to the tolerances, the
+        block being released included (a bridge that slips off drags its support with it)."""
+        worst_ratio, worst_id = 0.0, -1
+        for oid, ref in rest.items():
             dp, dq = _motion(ref, now[oid])
-            if oid == seating:
-                self.seat_displacement_m = max(self.seat_displacement_m, dp)
-                self.seat_rotation_rad = max(self.seat_rotation_rad, dq)
-            else:
-                self.max_displacement_m = max(self.max_displacement_m, dp)
-                self.max_rotation_rad = max(self.max_rotation_rad, dq)
-            ratio = max(dp / self.position_tol_m, dq / self.rotation_tol_rad)
-            if ratio > worst_ratio:
-                worst_ratio, worst_id = ratio, oid
-        if worst_ratio > 1.0:
-            self.failed_object, self.phase = worst_id, phase
-            return True
-        return False
+            self.max_displacement_m = max(self.max_displacement_m, dp)
+            self.max_rotation_rad = max(self.max_rotation_rad, dq)
+            if self._ratio(dp, dq) > worst_ratio:
+                worst_ratio, worst_id = self._ratio(dp, dq), oid
+        if worst_ratio <= 1.0:
+            return False
+        if releasing is not None:
+            oid, released = releasing
+            if self._ratio(*_motion(released, now[oid])) > worst_ratio:
+                worst_id = oid
+        return self._fail(worst_id, phase)
+
+    def rocking(self, released: Pose, now: Pose) -> None:
+        """Record how far a block being released swings on its way to rest (reported only)."""
+        self.seat_peak_rotation_rad = max(self.seat_peak_rotation_rad, _motion(released, now)[1])
+
+    def seated(self, object_id: int, released: Pose, now: Pose, phase: str) -> bool:
+        """Judge a released block where it came to rest. True when it ended too far from where
+        it was released (it slid or toppled)."""
+        dp, dq = _motion(released, now)
+        self.seat_displacement_m = max(self.seat_displacement_m, dp)
+        self.seat_rotation_rad = max(self.seat_rotation_rad, dq)
+        return self._ratio(dp, dq) > 1.0 and self._fail(object_id, phase)
 
 
 def _motion(a: Pose, b: Pose) -> tuple[float, float]:
@@ -264,16 +294,17 @@ def _seat(world: World, oid: int, supports: Sequence[int], gap_m: float) -> None
 def _watch_until(
     world: World,
     watch: _Watch,
-    references: dict[int, Pose],
+    rest: dict[int, Pose],
     *,
-    seating: int | None,
+    releasing: tuple[int, Pose] | None,
     phase: str,
     min_s: float,
     max_s: float,
     check_every_s: float,
 ) -> bool:
     """Step the world for ``min_s`` … ``max_s`` (stopping early, after ``min_s``, once every block
-    is at rest), checking every ``check_every_s``. True when some block went too far."""
+    is at rest), checking the blocks at ``rest`` every ``check_every_s`` and, at the end, the
+    block being released (``releasing``: its id and release pose). True when a block failed."""
     per_check = max(1, round(check_every_s / world.time_step_s))
     min_steps, max_steps = round(min_s / world.time_step_s), round(max_s / world.time_step_s)
     done = 0
@@ -281,11 +312,17 @@ def _watch_until(
         n = min(per_check, max_steps - done)
         world.step(n)
         done += n
-        if watch.update(references, world.poses(), seating, phase):
+        now = world.poses()
+        if releasing is not None:
+            watch.rocking(releasing[1], now[releasing[0]])
+        if watch.rested(rest, now, phase, releasing):
             return True
         if done >= min_steps and _at_rest(world):
-            return False
-    return False
+            break
+    if releasing is None:
+        return False
+    oid, released = releasing
+    return watch.seated(oid, released, world.pose(oid), phase)
 
 
 def _at_rest(world: World) -> bool:
@@ -324,8 +361,8 @@ def _run_trial(
         failed = _watch_until(
             world,
             watch,
-            {**rest, oid: world.pose(oid)},
-            seating=oid,
+            rest,
+            releasing=(oid, world.pose(oid)),
             phase=f"release of {oid}",
             min_s=timing.settle_min_s,
             max_s=timing.settle_max_s,
@@ -339,7 +376,7 @@ def _run_trial(
             world,
             watch,
             rest,
-            seating=None,
+            releasing=None,
             phase="hold",
             min_s=timing.hold_s,
             max_s=timing.hold_s,
@@ -359,6 +396,7 @@ def _run_trial(
         max_rotation_rad=watch.max_rotation_rad,
         seat_displacement_m=watch.seat_displacement_m,
         seat_rotation_rad=watch.seat_rotation_rad,
+        seat_peak_rotation_rad=watch.seat_peak_rotation_rad,
         first_mover=watch.failed_object,
         phase=watch.phase,
         table_friction=draw.table_friction,
