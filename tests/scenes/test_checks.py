@@ -121,3 +121,21 @@ def test_inventory_difference_says_what_differs() -> None:
     assert inventory_difference(target, other, target_name="t.json", initial_name="i.json") == (
         "t.json needs 1 roof more than i.json has; i.json has 1 cylinder more than t.json needs"
     )
+
+
+def test_designed_structures_whose_faces_touch_exactly_are_not_called_floating():
+    """A lintel laid exactly on two supports (no settling, faces coplanar): Bullet's contact
+    normal there can point anywhere, so the check must not read it as floating or resting on
+    nothing."""
+    lying = (0.0, 0.7071067811865476, 0.0, 0.7071067811865476)
+    arch = scene(
+        obj(0, "cuboid", (-0.02, 0, 0.03)),
+        obj(1, "cuboid", (0.02, 0, 0.03)),
+        obj(2, "cuboid", (0, 0, 0.075), lying),
+        deps=[(2, 0), (2, 1)],
+    )
+    assert stability_problems(arch) == []
+    row = scene(obj(0, "cube", (0, 0, 0.015)), obj(1, "cube", (0.03, 0, 0.015)), deps=[(1, 0)])
+    assert stability_problems(row, settle_s=0) == [
+        "dependency [1, 0]: object 1 (cube) is not above object 0 (cube) where they touch"
+    ]

@@ -16,6 +16,7 @@ own scenes produce no problems on any CPU.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pybullet as p
@@ -47,6 +48,8 @@ MOVE_TOLERANCE_MM = 10.0
 """A body that moves more than this while settling does not stand as written."""
 
 _FAR_M = 4.0 * WORKSPACE_LIMIT_M
+_EXACT_CONTACT_M = 0.0005
+"""Bodies closer than this touch exactly: their contact normal is not to be trusted."""
 """Closest-point search radius beyond the distance of any two points of the workspace."""
 
 
@@ -83,19 +86,36 @@ def _name(o: ObjectSpec) -> str:
     return f"object {o.id} ({o.shape})"
 
 
-def _closest_points(
-    world: World, body_a: int, body_b: int, radius_m: float
-) -> list[tuple[float, float]]:
-    """``(distance m, z of the normal on b pointing to a)`` of the closest points of two bodies
-    within ``radius_m`` (one per pair of convex pieces; a negative distance is a penetration)."""
+@dataclass(frozen=True)
+class _Closest:
+    """One closest-point pair of bodies a and b: the distance (negative: a penetration), the z
+    of the contact normal on b pointing to a, and how far the point on a lies below a's centre
+    (the object frame's origin, CONTRACT.md §1)."""
+
+    distance_m: float
+    normal_z: float
+    below_centre_m: float
+
+    def b_is_under_a(self) -> bool:
+        """b carries a here. Where the bodies touch exactly (designed, unsettled scenes), Bullet's
+        normal between two coplanar faces can point anywhere; then the contact's height decides:
+        a support touches a below its centre."""
+        if self.normal_z >= SUPPORT_NORMAL_MIN_Z:
+            return True
+        return abs(self.distance_m) <= _EXACT_CONTACT_M and self.below_centre_m > _EXACT_CONTACT_M
+
+
+def _closest_points(world: World, body_a: int, body_b: int, radius_m: float) -> list[_Closest]:
+    """The closest points of two bodies within ``radius_m`` (one per pair of convex pieces)."""
     found = p.getClosestPoints(body_a, body_b, radius_m, physicsClientId=world.client_id)
-    return [(float(q[8]), float(q[7][2])) for q in found]
+    centre_z = p.getBasePositionAndOrientation(body_a, physicsClientId=world.client_id)[0][2]
+    return [_Closest(float(q[8]), float(q[7][2]), centre_z - float(q[5][2])) for q in found]
 
 
-def _min_distance_m(points: list[tuple[float, float]], below_only: bool = False) -> float:
+def _min_distance_m(points: list[_Closest], below_only: bool = False) -> float:
     """Smallest distance of ``points`` (``below_only``: of those where b is under a, as a
     support is under what it carries); ``inf`` when there is none."""
-    kept = [d for d, nz in points if nz >= SUPPORT_NORMAL_MIN_Z or not below_only]
+    kept = [q.distance_m for q in points if not below_only or q.b_is_under_a()]
     return min(kept, default=math.inf)
 
 
