@@ -6,3 +6,7 @@ cameras, ``scenes`` the structure generator, and ``data`` datasets on disk.
 """
 
 __version__ = "0.1.0"
+
+from scl.core.quiet_imports import import_pybullet_quietly
+
+import_pybullet_quietly()  # before any module imports it by name (it prints a banner)

@@ -17,7 +17,7 @@ Usage:
     scl evaluate --planner scl|oracle --num-scenes N [--objects 8-10] [--levels 3-3] --seed S
                  [--robots 1|2] [--closed-loop] [--json] [--out DIR (episodes; resumable)]
     scl demo [--out scl-demo] [--seed 0] [--open-loop] [--objects A-B] [--levels A-B]
-             [--robots 1|2] [--quiet]
+             [--robots 1|2] [--quiet] [--no-animation]
 """
 
 from __future__ import annotations
@@ -27,7 +27,6 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-import scl.sim  # noqa: F401  (first, so that PyBullet is imported without its banner)
 from scl.core.arguments import base_seed, float_between, int_between, positive_int
 from scl.core.errors import SclError
 from scl.core.outputs import Output, OutputError, check_outputs
@@ -124,6 +123,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         levels=args.levels,
         robots=args.robots,
         progress=not args.quiet,
+        animation=not args.no_animation,
     )
     return 0
 
@@ -212,6 +212,11 @@ def build_parser() -> argparse.ArgumentParser:
     add_range_arguments(demo)
     demo.add_argument("--robots", type=int, choices=(1, 2), default=1, help="one arm or two")
     demo.add_argument("--quiet", action="store_true", help="no stage lines on stderr")
+    demo.add_argument(
+        "--no-animation",
+        action="store_true",
+        help="skip building.gif (the episode rendered from a camera): a little faster",
+    )
     from scl.run import add_sensing_arguments
 
     add_sensing_arguments(demo)
