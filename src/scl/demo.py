@@ -37,8 +37,13 @@ from scl.run import Sensing, build
 from scl.scenes.generator import GeneratorConfig, StructureGenerator
 from scl.scenes.initial import generate_initial_layout
 from scl.sim.camera import default_rig
+from scl.sim.recording import FrameRecorder, write_gif
 from scl.sim.world import World
 from scl.viz import frame_panels, montage, save_png
+
+ANIMATION_FPS = 12.0
+"""Playback rate of ``building.gif`` (80 ms a frame): frames 0.25 simulated seconds apart play
+at ~3× speed."""
 
 
 def _edge_scores(predicted: set[tuple[int, int]], true: set[tuple[int, int]]) -> dict[str, Any]:
@@ -110,13 +115,15 @@ def run_demo(
     levels: tuple[int, int] = (3, 3),
     robots: int = 1,
     progress: bool = True,
+    animation: bool = True,
 ) -> dict:
     """Run the demo and write its report to ``out``; returns the printed metrics. ``weights``:
     a folder with the three weight files instead of the shipped ones; ``closed_loop``: re-observe
     with the cameras after every place and correct (else open loop); ``sensors`` and
     ``colors``: the camera preset and the block colours (:class:`scl.run.Sensing`);
     ``objects``, ``levels``: the generated structure's ranges; ``robots``: one arm or two;
-    ``progress``: say each stage on stderr."""
+    ``progress``: say each stage on stderr; ``animation``: render the episode from a camera
+    into ``building.gif`` (:mod:`scl.sim.recording`)."""
     _say(progress, "loading the models")
     models = MethodModels.load(weights)
     sensing = Sensing(sensors, colors, seed)
@@ -163,6 +170,8 @@ def run_demo(
     t_plan = time.perf_counter()
 
     _say(progress, f"building with {robots} simulated arm(s) ({len(plan.steps)} steps)")
+    staging_xy_m = initial.meta["staging_center_xy"]
+    recorder = FrameRecorder.for_staging(staging_xy_m, robots) if animation else None
     done = build(
         plan,
         target,
@@ -172,10 +181,16 @@ def run_demo(
         perception=models.perception,
         seed=seed,
         sensing=sensing,
+        recorder=recorder,
     )
     result = done.result
     write_result(result, plan, out / "result.json")
     t_exec = time.perf_counter()
+    animation_frames = 0
+    if recorder is not None and recorder.frames:
+        animation_frames = write_gif(recorder.frames, out / "building.gif", ANIMATION_FPS)
+        images["building"] = "building.gif"
+    t_animation = time.perf_counter()
     achieved = {o.target_object: o.achieved_pose for o in result.objects}  # scene ids (scorer)
     built = target.with_poses(achieved) if achieved else target
     built = SceneSpec(tuple(o for o in built.objects if o.id in achieved), (), built.meta)
@@ -221,6 +236,9 @@ def run_demo(
         "render_s": round(t_render - t_gen, 2),
         "plan_wall_s": round(t_plan - t_render, 2),
         "execute_wall_s": round(t_exec - t_plan, 2),
+        "animation_frames": animation_frames,
+        "animation_render_s": round(recorder.render_wall_s if recorder else 0.0, 2),
+        "animation_write_s": round(t_animation - t_exec, 2),
     }
     (out / "metrics.json").write_text(json.dumps(metrics, indent=1) + "\n")
     _write_html(out, target, plan, metrics, images, left_out)

@@ -255,12 +255,15 @@ def build(
     wall_budget_s: float | None = None,
     sensing: Sensing | None = None,
     executor: dict | None = None,
+    recorder=None,
 ) -> BuildOutcome:
     """Execute ``plan`` (perception's ids, or the oracle's) with the simulated robot on the
     blocks of ``initial``, then score every target object. Closed loop re-observes through
     ``perception`` (:class:`~scl.perception.pipeline.PerceptionModels`) from the cell's cameras
     (``sensing``, default realistic sensors and random colours; noise seeded by ``seed``).
-    ``executor``: :class:`~scl.execution.executor.ExecutorConfig` fields to change."""
+    ``executor``: :class:`~scl.execution.executor.ExecutorConfig` fields to change;
+    ``recorder``: a :class:`~scl.sim.recording.FrameRecorder` that renders the episode for the
+    report's animation (``None``: none)."""
     from scl.execution.executor import ExecutorConfig
     from scl.sim.episode import execute_plan
 
@@ -284,6 +287,7 @@ def build(
         sensors=sensing.preset(),
         sensor_seed=sensing.seed,
         appearance=sensing.appearance(),
+        recorder=recorder,
     )
     return BuildOutcome(result, observer.calls if observer is not None else 0)
 

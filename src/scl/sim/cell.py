@@ -30,6 +30,7 @@ from scl.core.geometry import Pose
 from scl.core.observation import BACKGROUND_ID, CameraView, Observation
 from scl.core.scene import SceneSpec
 from scl.sim.camera import TablePlane, render_observation
+from scl.sim.recording import FrameRecorder
 from scl.sim.robot.arm import MotionConfig, UR5eArm
 from scl.sim.robot.suction import SuctionConfig, SuctionGripper
 from scl.sim.robot.ur5e_model import UR5eSpec
@@ -118,6 +119,9 @@ class SimCell:
         sensors: The cameras' sensor model: depth noise and calibration error
             (:mod:`scl.sim.sensors`; ``None``: noise-free, exactly calibrated images).
         sensor_seed: Seeds the noise and the calibration error.
+        recorder: Renders the report's animation after the physics steps
+            (:class:`~scl.sim.recording.FrameRecorder`; ``None``: no animation). The robot
+            side never sees it.
     """
 
     def __init__(
@@ -131,8 +135,10 @@ class SimCell:
         suction: SuctionConfig | None = None,
         sensors: SensorPreset | None = None,
         sensor_seed: int = 0,
+        recorder: FrameRecorder | None = None,
     ) -> None:
         self.world = world
+        self._recorder = recorder
         self.sensors = sensors
         self._noise_rng = np.random.default_rng([sensor_seed, 19])
         self._calibration = Calibration(
@@ -205,6 +211,8 @@ class SimCell:
         self.tick += 1
         if self.tick % CONTACT_CHECK_EVERY_STEPS == 0:
             self._watch_contacts()
+        if self._recorder is not None:
+            self._recorder.maybe_capture(self.time_s, self.world.client_id)
 
     def release(self, i: int) -> None:
         """Switch arm ``i``'s suction off (the contact bookkeeping settles its held block)."""

@@ -28,6 +28,7 @@ from scl.execution.observer import Observer
 from scl.execution.result import EpisodeResult, ObjectResult, object_errors
 from scl.planning.plan import Plan
 from scl.sim.cell import SimCell
+from scl.sim.recording import FrameRecorder
 from scl.sim.robot.ur5e_model import UR5eSpec
 from scl.sim.sensors import Appearance, SensorPreset
 from scl.sim.world import World
@@ -85,9 +86,11 @@ def cell_for(
     sensors: SensorPreset | None = None,
     sensor_seed: int = 0,
     appearance: Appearance | None = None,
+    recorder: FrameRecorder | None = None,
 ) -> SimCell:
     """A simulated cell holding ``scene`` (its blocks coloured by ``appearance``), its arms
-    where the executor starts them, its cameras of the ``sensors`` preset."""
+    where the executor starts them, its cameras of the ``sensors`` preset; ``recorder``
+    renders the report's animation (world side only)."""
     world = World(
         sleeping=config.sleeping,
         friction_anchors=config.friction_anchors,
@@ -104,6 +107,7 @@ def cell_for(
         suction=config.suction,
         sensors=sensors,
         sensor_seed=sensor_seed,
+        recorder=recorder,
     )
 
 
@@ -135,14 +139,17 @@ def execute_plan(
     sensors: SensorPreset | None = None,
     sensor_seed: int = 0,
     appearance: Appearance | None = None,
+    recorder: FrameRecorder | None = None,
 ) -> EpisodeResult:
     """Run one episode of ``plan`` on the blocks of ``scene`` and score it against ``target``
     (``None``: the plan's own place poses). Bad input raises
     :class:`~scl.execution.executor.ExecutionError` before any motion; everything else ends in
     a recorded result. ``sensors``: the cameras' model for the closed loop's looks (``None``:
-    noise-free, exactly calibrated); ``appearance``: the blocks' colours."""
+    noise-free, exactly calibrated); ``appearance``: the blocks' colours; ``recorder``: renders
+    frames of the episode, settling included, for the report's animation (the robot side never
+    sees it)."""
     config = config if config is not None else ExecutorConfig()
-    cell = cell_for(plan, scene, config, sensors, sensor_seed, appearance)
+    cell = cell_for(plan, scene, config, sensors, sensor_seed, appearance, recorder)
     try:
         result = Episode(plan, cell, config, faults, observer).run()  # validates first
         return finish(cell, result, target if target is not None else plan_target(plan), config)
