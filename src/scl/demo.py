@@ -18,7 +18,6 @@ plan and the robot keep perception's own ids and act on the estimates.
 
 from __future__ import annotations
 
-import html
 import json
 import sys
 import time
@@ -27,12 +26,14 @@ from typing import Any
 
 import numpy as np
 
+from scl.core.outputs import write_text_atomic
 from scl.core.scene import SceneSpec, write_scene
 from scl.data.seeds import scene_seed
 from scl.execution.result import write_result
 from scl.perception.association import Detection, KnownObject, associate
 from scl.pipeline import MethodModels, MethodOutcome, plan_from_observations
 from scl.planning.plan import write_plan
+from scl.report.demo_report import write_demo_report
 from scl.run import Sensing, build
 from scl.scenes.generator import GeneratorConfig, StructureGenerator
 from scl.scenes.initial import generate_initial_layout
@@ -240,51 +241,20 @@ def run_demo(
         "animation_render_s": round(recorder.render_wall_s if recorder else 0.0, 2),
         "animation_write_s": round(t_animation - t_exec, 2),
     }
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=1) + "\n")
-    _write_html(out, target, plan, metrics, images, left_out)
+    write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=1) + "\n")
+    write_demo_report(
+        out,
+        observations=observations,
+        outcome=outcome,
+        target=target,
+        plan=plan,
+        result=result,
+        metrics=metrics,
+        named_targets=t_name,
+        images=images,
+        notes=left_out,
+    )
     for key, value in metrics.items():
         print(f"{key:>28}: {value}")
     print(f"{'report':>28}: {out / 'index.html'}")
     return metrics
-
-
-def _write_html(
-    out: Path, target, plan, metrics: dict, images: dict[str, str], notes: list[str]
-) -> None:
-    rows = "".join(
-        f"<tr><th>{html.escape(k)}</th><td>{html.escape(str(v))}</td></tr>"
-        for k, v in metrics.items()
-    )
-    true_deps = ", ".join(f"{a}→{b}" for a, b in target.dependencies) or "none"
-    pred_deps = ", ".join(f"{a}→{b}" for a, b in plan.dependencies) or "none"
-    steps = "".join(
-        f"<tr><td>{s.step}</td><td>{s.level}</td><td>{s.target_object}</td>"
-        f"<td>{s.initial_object}</td><td>{html.escape(str(s.shape))}</td>"
-        "</tr>"
-        for s in plan.steps
-    )
-    built = (
-        f'<h2>Built by the robot (cameras 0 and 1)</h2><img src="{images["built"]}">'
-        if "built" in images
-        else ""
-    )
-    notes_html = "".join(f"<li>{html.escape(n)}</li>" for n in notes)
-    body = f"""<!doctype html><html><head><meta charset="utf-8"><title>scl demo</title>
-<style>body{{font-family:sans-serif;margin:2em}}img{{max-width:100%}}th,td{{text-align:left;
-padding-right:1em}}</style></head><body>
-<h1>scl demo</h1>
-<table>{rows}</table>
-<p>Ground-truth dependencies (a rests on b): {html.escape(true_deps)}</p>
-<p>Predicted from the images (perception's ids): {html.escape(pred_deps)}</p>
-<ul>{notes_html}</ul>
-<h2>Plan</h2><table><tr><th>step</th><th>level k</th><th>target</th><th>initial</th>
-<th>class</th></tr>{steps}</table>
-<h2>Target structure: cameras (RGB, depth, instances)</h2><img src="{images["target"]}">
-<h2>Initial layout (staging area)</h2><img src="{images["initial"]}">
-{built}
-<p>Files: <a href="target.json">target.json</a>, <a href="initial.json">initial.json</a>,
-<a href="plan.json">plan.json</a>, <a href="result.json">result.json</a>,
-<a href="metrics.json">metrics.json</a></p>
-</body></html>
-"""
-    (out / "index.html").write_text(body, encoding="utf-8")

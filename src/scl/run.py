@@ -203,7 +203,9 @@ def make_plan(
         return plan, target.scene, initial.scene, notes
     notes = input_warnings(target, initial, names)
     _warn(progress, notes)
-    _say(progress, "rendering the scene files, loading the models")
+    if any(given.observation is None for given in (target, initial)):
+        _say(progress, "rendering the scene files")
+    _say(progress, "loading the models")
     target, initial = rendered(target, seed, sensing), rendered(initial, seed + 1, sensing)
     models = MethodModels.load(weights)
     assert target.observation is not None and initial.observation is not None
