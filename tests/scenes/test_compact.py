@@ -88,8 +88,9 @@ def test_every_template_builds_touching_neighbours(generated, kind):
     objects, levels = RANGES[kind]
     assert objects[0] <= len(scene.objects) <= objects[1]
     assert levels[0] <= scene.meta["num_levels"] <= levels[1]
-    # a tower's blocks touch only the ones they rest on; elsewhere neighbours side by side touch
-    gap_m = _min_side_gap_m(scene, include_dependencies=kind == "tower")
+    # a tower's blocks touch only the ones they rest on, and so do a split level's (its two
+    # supports stand a few mm apart); elsewhere neighbours side by side touch
+    gap_m = _min_side_gap_m(scene, include_dependencies=kind in ("tower", "split_level"))
     assert gap_m < TOUCH_M, f"{kind}: nearest side-by-side faces {gap_m * 1000:.2f} mm apart"
     for o in scene.objects:
         assert max(abs(o.pose.position[0]), abs(o.pose.position[1])) <= 0.10 + 0.003
@@ -192,6 +193,8 @@ def test_factory_and_mixed_family(world):
         CompactConfig(objects=(8, 10), levels=(7, 7))
     with pytest.raises(ValueError, match="kinds"):
         CompactConfig(kinds=("igloo",))
+    with pytest.raises(ValueError, match="robust_trials"):
+        CompactConfig(robust_trials=-1)
     mixed = make_generator("mixed", (4, 6), (2, 2), world=world)
     assert isinstance(mixed, MixedGenerator)
     families = [mixed.family_of(seed) for seed in range(40)]
@@ -206,3 +209,11 @@ def test_factory_and_mixed_family(world):
     compact = mixed.generate(families.index("compact")).scene
     assert compact.meta["family"] == "compact" and compact.meta["num_levels"] == 2
     mixed.close()
+
+
+def test_robust_acceptance_is_applied_when_asked(world):
+    cfg = CompactConfig(objects=(3, 3), levels=(3, 3), kinds=("tower",), robust_trials=1)
+    with CompactGenerator(cfg, world) as gen:
+        result = gen.generate(4)
+    assert result.scene.meta["robust_trials"] == 1
+    assert set(result.rejections) <= {"not_robust", "unstable", "collapsed_on_drop"}

@@ -37,6 +37,7 @@ from scl.scenes.generator import (
     certify_in_sim,
 )
 from scl.scenes.placement import CollisionWorld, Placement, rested_pose
+from scl.sim.robustness import robust_stability
 from scl.sim.world import World
 
 COMPACT_VERSION = "scl.scenes.compact/1"
@@ -319,12 +320,17 @@ def pyramid(rng: np.random.Generator, limits: Limits) -> Design:
     return builder.design("pyramid")
 
 
+COLUMNS: tuple[BlockType, ...] = (("cuboid", "upright"), ("ccuboid", "upright"))
+"""Columns of colonnades. No cylinders: a chain loads its end columns on one side, and
+cylinder columns rocked by more than the stability test allows in 5 of 40 designs."""
+
+
 def colonnade(rng: np.random.Generator, limits: Limits) -> Design:
     """Columns (6 cm tall) carrying 6 cm lintels: a chain (columns 6 cm + gap apart, a lintel
     on every neighbouring pair, the lintels touching end to end) or pairs (a lintel on each
     pair, neighbouring pairs touching); optionally a further course on the lintels: a cube on
     each, or (chain) lintels over the joints of the lintels."""
-    column = _pick(rng, TALL)
+    column = _pick(rng, COLUMNS)
     lintel, quarter = _pick(rng, LINTELS)
     length = block_size_m(lintel, quarter)[0]
     builder = _Builder()
@@ -409,26 +415,31 @@ STACKS: tuple[tuple[tuple[BlockType, int], ...], ...] = (
 """Stacks 6 cm high on a 3 × 3 cm footprint: as high as a tall support, one or two levels more."""
 
 
+SPLIT_GAP_M = (0.003, 0.012)
+"""Range of the gap between the two supports of a split level. Not 0–2 mm: over touching
+supports a lintel's centre of mass lies above the joint, where either support may carry it all,
+and the stack, whose contacts in series sink a little more, then carries nothing (its dependency
+vanished in 10 of 62 attempts)."""
+
+
 def split_level(rng: np.random.Generator, limits: Limits) -> Design:
     """A lintel resting on supports at different levels: a tall block (level 0) beside a stack
-    of the same height (its top block at level 1 or 2), 0–2 mm apart; optionally a cube on it."""
+    of the same height (its top block at level 1 or 2), a few mm apart; optionally a cube on
+    the lintel."""
     tall = _pick(rng, TALL)
     stack = _pick(rng, STACKS)
     lintel, quarter = _pick(rng, LINTELS)
     builder = _Builder()
-    order = [(tall, 0), stack[0]]
-    if rng.random() < 0.5:
-        order.reverse()
-    ids = _lay_row(rng, builder, order, limits)
-    stack_base = ids[order.index(stack[0])]
-    tall_id = ids[order.index((tall, 0))]
-    top = stack_base
+    pitch_m = 0.5 * (block_size_m(tall, 0)[0] + block_size_m(*stack[0])[0])
+    pitch_m += float(rng.uniform(*SPLIT_GAP_M))
+    tall_x, stack_x = (0.0, pitch_m) if rng.random() < 0.5 else (pitch_m, 0.0)
+    tall_id = builder.place(tall, tall_x, 0.0)
+    top = builder.place(stack[0][0], stack_x, 0.0, stack[0][1])
     for block_type, turn in stack[1:]:
-        top = builder.on_top(block_type, builder.blocks[stack_base].x_m, [top], turn)
-    x = 0.5 * (builder.blocks[ids[0]].x_m + builder.blocks[ids[1]].x_m)
-    span = builder.on_top(lintel, x, [tall_id, top], quarter)
+        top = builder.on_top(block_type, stack_x, [top], turn)
+    span = builder.on_top(lintel, 0.5 * pitch_m, [tall_id, top], quarter)
     if rng.random() < 0.5:
-        builder.on_top(CUBE, x, [span])
+        builder.on_top(CUBE, 0.5 * pitch_m, [span])
     return builder.design("split_level")
 
 
@@ -474,7 +485,9 @@ class CompactConfig:
         structure_clearance_m: FCL distance kept between the structures of one scene.
         placement_tries: random yaws and positions tried per structure.
         drop_gap_m: a block at level k is spawned (k + 1) × this above its designed height.
-        max_attempts, acceptance_margin, drop_s, settle_s, hold_s: as in Algorithm 1.
+        max_attempts, acceptance_margin, drop_s, settle_s, hold_s, robust_trials: as in
+            Algorithm 1 (``robust_trials`` > 0 also requires the perturbed rebuilds of
+            :func:`~scl.sim.robustness.robust_stability` to stand; 0, the default, does not).
     """
 
     objects: tuple[int, int] = (8, 10)
@@ -490,8 +503,11 @@ class CompactConfig:
     drop_s: float = 0.5
     settle_s: float = 0.25
     hold_s: float = 1.0
+    robust_trials: int = 0
 
     def __post_init__(self) -> None:
+        if self.robust_trials < 0:
+            raise ValueError(f"robust_trials must be >= 0, got {self.robust_trials}")
         lo, hi = self.objects
         if not (1 <= lo <= hi):
             raise ValueError(f"objects range {lo}-{hi} must satisfy 1 <= A <= B")
@@ -674,7 +690,16 @@ class CompactGenerator:
             "orientations": [p.resting.name for p in placements],
             "bridges": bridge_ids(ids, deps),
         }
+        trials = self.config.robust_trials
+        if trials > 0:
+            meta["robust_trials"] = trials
         scene = as_stored(SceneSpec(outcome.objects, tuple(deps), meta))
+        if trials > 0:
+            report = robust_stability(
+                scene, trials=trials, seed=(seed, attempt), stop_at_first_failure=True
+            )
+            if not report.passed:
+                return "not_robust"
         return scene, intended, outcome.max_motion_m
 
 
