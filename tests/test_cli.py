@@ -106,3 +106,13 @@ def test_demo_takes_the_scene_size_and_the_arms(tmp_path, capsys):
     assert 3 <= metrics["objects"] <= 4 and metrics["levels"] == 2 and metrics["robots"] == 2
     assert metrics["closed_loop"] is False and (out / "index.html").exists()
     assert "... " not in capsys.readouterr().err  # --quiet: no stage lines
+
+
+def test_demo_of_a_compact_structure_with_the_oracle(tmp_path):
+    out = tmp_path / "demo"
+    args = ["demo", "--out", str(out), "--family", "compact", "--objects", "4-6", "--levels", "2-3"]
+    assert main([*args, "--planner", "oracle", "--open-loop", "--quiet", "--no-animation"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["family"] == "compact" and metrics["planner"] == "oracle"
+    assert metrics["plan_steps"] == metrics["objects"]  # the oracle plans every block
+    assert "target_detections" not in metrics and (out / "index.html").exists()

@@ -124,8 +124,22 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         robots=args.robots,
         progress=not args.quiet,
         animation=not args.no_animation,
+        family=args.family,
+        planner=args.planner,
     )
     return 0
+
+
+def add_family_argument(parser: argparse.ArgumentParser) -> None:
+    """``--family``: which structure generator (``scl.scenes.compact.FAMILIES``)."""
+    parser.add_argument(
+        "--family",
+        choices=("algorithm1", "compact", "mixed"),
+        default="algorithm1",
+        help="structures: algorithm1 (default; the paper's generator), compact (touching "
+        "blocks: rows, walls, pyramids, colonnades, arches, towers, split levels) or mixed "
+        "(half and half, by a seeded draw per scene)",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -156,14 +170,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="random",
         help="block colours: random per block (default), single, or class (one per class)",
     )
-    gen.add_argument(
-        "--family",
-        choices=("algorithm1", "compact", "mixed"),
-        default="algorithm1",
-        help="structures: algorithm1 (default; the paper's generator), compact (touching "
-        "blocks: rows, walls, pyramids, colonnades, arches, towers, split levels) or mixed "
-        "(half and half, by a seeded draw per scene)",
-    )
+    add_family_argument(gen)
     gen.add_argument("--no-initial", action="store_true", help="skip initial layouts")
     gen.add_argument("--no-observations", action="store_true", help="skip camera renders")
     gen.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -211,6 +218,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_range_arguments(demo)
     demo.add_argument("--robots", type=int, choices=(1, 2), default=1, help="one arm or two")
+    add_family_argument(demo)
+    demo.add_argument(
+        "--planner",
+        choices=("scl", "oracle"),
+        default="scl",
+        help="scl (the learned method, the default) or oracle (the ground-truth plan)",
+    )
     demo.add_argument("--quiet", action="store_true", help="no stage lines on stderr")
     demo.add_argument(
         "--no-animation",
@@ -232,6 +246,13 @@ def check_before_work(args: argparse.Namespace) -> None:
         problem = range_problem(args.objects, args.levels)
         if problem is not None:
             raise OutputError(problem)
+        if hasattr(args, "family"):
+            from scl.scenes.compact import check_family
+
+            try:
+                check_family(args.family, args.objects, args.levels)
+            except ValueError as exc:
+                raise OutputError(f"--family {args.family}: {exc}") from None
     check_outputs(args)
 
 

@@ -29,13 +29,14 @@ import numpy as np
 from scl.core.outputs import write_text_atomic
 from scl.core.scene import SceneSpec, write_scene
 from scl.data.seeds import scene_seed
+from scl.execution.gt_plan import ground_truth_plan
 from scl.execution.result import write_result
 from scl.perception.association import Detection, KnownObject, associate
 from scl.pipeline import MethodModels, MethodOutcome, plan_from_observations
 from scl.planning.plan import write_plan
 from scl.report.demo_report import write_demo_report
 from scl.run import Sensing, build
-from scl.scenes.generator import GeneratorConfig, StructureGenerator
+from scl.scenes.compact import make_generator
 from scl.scenes.initial import generate_initial_layout
 from scl.sim.camera import default_rig
 from scl.sim.recording import FrameRecorder, write_gif
@@ -117,6 +118,8 @@ def run_demo(
     robots: int = 1,
     progress: bool = True,
     animation: bool = True,
+    family: str = "algorithm1",
+    planner: str = "scl",
 ) -> dict:
     """Run the demo and write its report to ``out``; returns the printed metrics. ``weights``:
     a folder with the three weight files instead of the shipped ones; ``closed_loop``: re-observe
@@ -124,7 +127,9 @@ def run_demo(
     ``colors``: the camera preset and the block colours (:class:`scl.run.Sensing`);
     ``objects``, ``levels``: the generated structure's ranges; ``robots``: one arm or two;
     ``progress``: say each stage on stderr; ``animation``: render the episode from a camera
-    into ``building.gif`` (:mod:`scl.sim.recording`)."""
+    into ``building.gif`` (:mod:`scl.sim.recording`); ``family``: the structure generator
+    (:data:`scl.scenes.compact.FAMILIES`); ``planner``: ``scl`` (the learned method) or
+    ``oracle`` (the ground-truth plan: the robot alone)."""
     _say(progress, "loading the models")
     models = MethodModels.load(weights)
     sensing = Sensing(sensors, colors, seed)
@@ -133,7 +138,7 @@ def run_demo(
     rng = np.random.default_rng([seed, 7])
     noise = sensing.preset().noise
     _say(progress, "generating a structure and its initial layout; rendering both")
-    with StructureGenerator(GeneratorConfig(objects=objects, levels=levels)) as gen:
+    with make_generator(family, objects, levels) as gen:
         generated = gen.generate(scene_seed(seed, "test", 0))
         target = generated.scene
         initial = generate_initial_layout(
@@ -160,9 +165,13 @@ def run_demo(
     write_scene(target, out / "target.json")
     write_scene(initial, out / "initial.json")
 
-    _say(progress, "perceiving both scenes, predicting the dependency graph, planning")
-    outcome = plan_from_observations(observations["target"], observations["initial"], models)
-    plan = outcome.plan
+    outcome = None
+    if planner == "oracle":
+        plan = ground_truth_plan(target, initial)
+    else:
+        _say(progress, "perceiving both scenes, predicting the dependency graph, planning")
+        outcome = plan_from_observations(observations["target"], observations["initial"], models)
+        plan = outcome.plan
     left_out = [
         f"target detection {k}: no initial detection of its class; not planned"
         for k in plan.extra.get("unmatched_targets", [])
@@ -200,20 +209,26 @@ def run_demo(
         images["built"] = "built.png"
 
     n = len(target.objects)
-    t_name = name_detections(outcome.target_objects, target)
+    # the scorer names detections after the scene's blocks; the oracle's plan uses scene ids
+    t_name = (
+        name_detections(outcome.target_objects, target) if outcome else {i: i for i in target.ids}
+    )
+    timing = outcome.timing_s if outcome else {"perception": 0.0, **plan.timing_s}
     metrics: dict[str, Any] = {
+        "planner": planner,
+        "family": target.meta.get("family", family),
         "objects": n,
         "levels": 1 + max(target.meta["levels"]),
         "dependencies": len(target.dependencies),
-        "bridges": len(target.meta["bridges"]),
-        **_perception_scores(outcome, target, initial, t_name),
+        "bridges": len(target.meta.get("bridges", [])),
+        **(_perception_scores(outcome, target, initial, t_name) if outcome else {}),
         **_edge_scores(
             {(t_name[a], t_name[b]) for a, b in plan.dependencies if a in t_name and b in t_name},
             set(target.dependencies),
         ),
         "plan_levels": plan.num_levels,
         "plan_steps": len(plan.steps),
-        "cycle_repaired": bool(plan.extra["graph"].get("repaired", False)),
+        "cycle_repaired": bool(plan.extra.get("graph", {}).get("repaired", False)),
         "success": done.success,
         "completion": round(done.completion, 4),
         "steps_per_object": round(done.steps_per_object, 3),
@@ -225,12 +240,9 @@ def run_demo(
         "observations": done.observations,
         "corrections": result.count("correction"),
         "execution_failure": result.failure,
-        "perception_s": round(outcome.timing_s["perception"], 3),
+        "perception_s": round(timing.get("perception", 0.0), 3),
         "graph_and_plan_s": round(
-            outcome.timing_s["correspondence"]
-            + outcome.timing_s["graph"]
-            + outcome.timing_s["planning"],
-            4,
+            sum(timing.get(k, 0.0) for k in ("correspondence", "graph", "planning")), 4
         ),
         "robot_sim_s": round(result.sim_time_s, 2),
         "generate_s": round(t_gen - t0, 2),

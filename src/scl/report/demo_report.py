@@ -135,19 +135,18 @@ def write_demo_report(
     notes: list[str],
 ) -> Path:
     """Write the demo's ``index.html`` (and its segmentation images) into ``out``."""
-    detections = {"target": outcome.target_objects, "initial": outcome.initial_objects}
-    overlays = {
-        "The target structure": _overlay_file(
-            out, "target", observations["target"], detections["target"]
-        ),
-        "The blocks on the table": _overlay_file(
-            out, "initial", observations["initial"], detections["initial"]
-        ),
-    }
-    views = {
-        "The target structure": view_data(detections["target"]),
-        "The blocks on the table": view_data(detections["initial"]),
-    }
+    overlays, views, graphs = {}, {}, [("true", true_graph_svg(target))]
+    if outcome is not None:  # the learned method's perception (the oracle perceives nothing)
+        scenes = {
+            "The target structure": ("target", outcome.target_objects),
+            "The blocks on the table": ("initial", outcome.initial_objects),
+        }
+        for title, (name, found) in scenes.items():
+            overlays[title] = _overlay_file(out, name, observations[name], found)
+            views[title] = view_data(found)
+        graphs.insert(
+            0, ("predicted", predicted_graph_svg(plan, outcome.target_objects, named_targets))
+        )
     captions = {
         "building": "The robot building the structure, from a camera beside the table",
         "built": "The built structure (cameras 0 and 1)",
@@ -168,10 +167,7 @@ def write_demo_report(
             summary=summary_rows(metrics),
             overlays=overlays,
             views=views,
-            graphs=[
-                ("predicted", predicted_graph_svg(plan, detections["target"], named_targets)),
-                ("true", true_graph_svg(target)),
-            ],
+            graphs=graphs,
             timeline=timeline(plan, result),
             images={k: (v, captions.get(k, k)) for k, v in images.items()},
             notes=notes,
