@@ -299,7 +299,13 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
     sensing = Sensing(args.sensors, args.colors, args.seed)
     plan, *_ = make_plan(
-        args.target, args.initial, args.planner, args.seed, args.weights, sensing, progress=True
+        args.target,
+        args.initial,
+        args.planner,
+        args.seed,
+        args.weights,
+        sensing,
+        progress=not args.quiet,
     )
     out = write_plan(plan, args.out)
     print(
@@ -321,7 +327,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     sensing = Sensing(args.sensors, args.colors, args.seed)
     plan, target, initial, notes = make_plan(
-        args.target, args.initial, args.planner, args.seed, args.weights, sensing, progress=True
+        args.target,
+        args.initial,
+        args.planner,
+        args.seed,
+        args.weights,
+        sensing,
+        progress=not args.quiet,
     )
     assert target is not None and initial is not None
     perception = None
@@ -330,7 +342,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         perception = PerceptionModels.load(args.weights)
     t1 = time.perf_counter()
-    _say(True, f"executing the plan ({len(plan.steps)} steps) with the simulated robot")
+    _say(not args.quiet, f"executing the plan ({len(plan.steps)} steps) with the simulated robot")
     outcome = build(
         plan,
         target,
@@ -620,6 +632,7 @@ def add_run_parsers(sub) -> None:
         p.add_argument("--planner", choices=PLANNERS, default="scl")
         p.add_argument("--seed", type=base_seed, default=0, help="initial layout and sensor noise")
         p.add_argument("--weights", help="folder with the weights (default: shipped)")
+        p.add_argument("--quiet", action="store_true", help="no stage lines on stderr")
         add_sensing_arguments(p)
         p.add_argument("--out", required=True, help=f"{'plan' if name == 'plan' else 'result'}"
                        ".json to write")  # fmt: skip
