@@ -7,12 +7,13 @@ import numpy as np
 import pytest
 
 from helpers import obj, scene
-from scl.core.geometry import quat_from_axis_angle
+from scl.core.geometry import Pose, quat_from_axis_angle, yaw_quat
 from scl.scenes import generator as generator_module
 from scl.scenes.generator import GeneratorConfig, StructureGenerator
 from scl.sim.physics_checks import check_stability
 from scl.sim.robustness import (
     RobustStabilityReport,
+    _motion,
     build_order,
     robust_stability,
 )
@@ -121,3 +122,12 @@ def test_off_by_default():
     assert GeneratorConfig().robust_trials == 0
     with pytest.raises(ValueError):
         GeneratorConfig(robust_trials=-1)
+
+
+def test_a_cylinder_spinning_about_its_axis_has_not_moved():
+    a = Pose.from_arrays([0, 0, 0.03], [0, 0, 0, 1])
+    b = Pose.from_arrays([0, 0, 0.03], yaw_quat(0.5))
+    assert _motion(a, b, axisymmetric=True)[1] < 1e-6
+    assert abs(_motion(a, b)[1] - 0.5) < 1e-6
+    tilted = Pose.from_arrays([0, 0, 0.03], quat_from_axis_angle([1, 0, 0], 0.1))
+    assert abs(_motion(a, tilted, axisymmetric=True)[1] - 0.1) < 1e-6

@@ -53,6 +53,7 @@ import pybullet as p
 
 from scl.core.geometry import Pose, quat_conjugate, quat_multiply, rotation_angle
 from scl.core.scene import SceneSpec
+from scl.objects.symmetry import SYMMETRIES
 from scl.sim.physics_checks import support_graph, topological_levels
 from scl.sim.world import World
 
@@ -68,7 +69,10 @@ EXECUTOR_ROLLING_RESISTANCE_M = 0.0005
 """Rolling resistance lever arm of the executor's world (``ExecutorConfig``; wood on wood)."""
 REST_LINEAR_SPEED_M_S = 0.005
 REST_ANGULAR_SPEED_RAD_S = 0.05
-"""A just-released block has come to rest when every placed block is slower than this."""
+REST_CHECKS = 4
+"""A just-released block has come to rest when every placed block is slower than this at
+``REST_CHECKS`` checks in a row (0.1 s): a rocking block is still for an instant at the end of
+each swing, and one slow check would take that tilted instant for its rest pose."""
 SUPPORT_QUERY_M = 0.01
 """Supports further than this below a perturbed block are not looked for (it simply drops)."""
 SEAT_TOLERANCE_M = 2e-5
@@ -167,8 +171,13 @@ class _Watch:
     seat_displacement_m: float = 0.0
     seat_rotation_rad: float = 0.0
     seat_peak_rotation_rad: float = 0.0
+    axisymmetric: frozenset[int] = frozenset()
+    """Blocks whose spin about their own axis does not count (cylinders)."""
     failed_object: int | None = None
     phase: str = ""
+
+    def _motion(self, object_id: int, a: Pose, b: Pose) -> tuple[float, float]:
+        return _motion(a, b, object_id in self.axisymmetric)
 
     def _ratio(self, dp: float, dq: float) -> float:
         return max(dp / self.position_tol_m, dq / self.rotation_tol_rad)
@@ -189,7 +198,7 @@ class _Watch:
         block being released included (a bridge that slips off drags its support with it)."""
         worst_ratio, worst_id = 0.0, -1
         for oid, ref in rest.items():
-            dp, dq = _motion(ref, now[oid])
+            dp, dq = self._motion(oid, ref, now[oid])
             self.max_displacement_m = max(self.max_displacement_m, dp)
             self.max_rotation_rad = max(self.max_rotation_rad, dq)
             if self._ratio(dp, dq) > worst_ratio:
@@ -198,28 +207,33 @@ class _Watch:
             return False
         if releasing is not None:
             oid, released = releasing
-            if self._ratio(*_motion(released, now[oid])) > worst_ratio:
+            if self._ratio(*self._motion(oid, released, now[oid])) > worst_ratio:
                 worst_id = oid
         return self._fail(worst_id, phase)
 
-    def rocking(self, released: Pose, now: Pose) -> None:
+    def rocking(self, object_id: int, released: Pose, now: Pose) -> None:
         """Record how far a block being released swings on its way to rest (reported only)."""
-        self.seat_peak_rotation_rad = max(self.seat_peak_rotation_rad, _motion(released, now)[1])
+        swing = self._motion(object_id, released, now)[1]
+        self.seat_peak_rotation_rad = max(self.seat_peak_rotation_rad, swing)
 
     def seated(self, object_id: int, released: Pose, now: Pose, phase: str) -> bool:
         """Judge a released block where it came to rest. True when it ended too far from where
         it was released (it slid or toppled)."""
-        dp, dq = _motion(released, now)
+        dp, dq = self._motion(object_id, released, now)
         self.seat_displacement_m = max(self.seat_displacement_m, dp)
         self.seat_rotation_rad = max(self.seat_rotation_rad, dq)
         return self._ratio(dp, dq) > 1.0 and self._fail(object_id, phase)
 
 
-def _motion(a: Pose, b: Pose) -> tuple[float, float]:
-    """(distance m, rotation angle rad) between two poses of one block."""
+def _motion(a: Pose, b: Pose, axisymmetric: bool = False) -> tuple[float, float]:
+    """(distance m, rotation angle rad) between two poses of one block; for an axisymmetric
+    block (the cylinder) a spin about its own axis is no rotation."""
     dp = float(np.linalg.norm(a.position_array - b.position_array))
-    dq = float(rotation_angle(quat_multiply(quat_conjugate(a.orientation_array), b.orientation)))
-    return dp, dq
+    q_rel = quat_multiply(quat_conjugate(a.orientation_array), b.orientation)
+    if axisymmetric:
+        x, y, z, w = q_rel
+        return dp, 2.0 * math.acos(min(1.0, max(math.hypot(z, w), math.hypot(x, y))))
+    return dp, float(rotation_angle(q_rel))
 
 
 def _rotation(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
@@ -303,21 +317,23 @@ def _watch_until(
     check_every_s: float,
 ) -> bool:
     """Step the world for ``min_s`` … ``max_s`` (stopping early, after ``min_s``, once every block
-    is at rest), checking the blocks at ``rest`` every ``check_every_s`` and, at the end, the
-    block being released (``releasing``: its id and release pose). True when a block failed."""
+    has been at rest for ``REST_CHECKS`` checks), checking the blocks at ``rest`` every
+    ``check_every_s`` and, at the end, the block being released (``releasing``: its id and
+    release pose). True when a block failed."""
     per_check = max(1, round(check_every_s / world.time_step_s))
     min_steps, max_steps = round(min_s / world.time_step_s), round(max_s / world.time_step_s)
-    done = 0
+    done = still = 0
     while done < max_steps:
         n = min(per_check, max_steps - done)
         world.step(n)
         done += n
         now = world.poses()
         if releasing is not None:
-            watch.rocking(releasing[1], now[releasing[0]])
+            watch.rocking(releasing[0], releasing[1], now[releasing[0]])
         if watch.rested(rest, now, phase, releasing):
             return True
-        if done >= min_steps and _at_rest(world):
+        still = still + 1 if _at_rest(world) else 0
+        if done >= min_steps and still >= REST_CHECKS:
             break
     if releasing is None:
         return False
@@ -449,6 +465,7 @@ def robust_stability(
         world = World(friction_anchors=True, rolling_resistance_m=EXECUTOR_ROLLING_RESISTANCE_M)
     try:
         reference = _reference_dependencies(world, scene)
+        axisymmetric = frozenset(o.id for o in scene.objects if SYMMETRIES[o.shape].continuous_z)
         children = np.random.SeedSequence(seed).spawn(trials)
         results = []
         for k, child in enumerate(children):
@@ -456,7 +473,7 @@ def robust_stability(
             draw = _draw(
                 scene, rng, position_noise_m, angle_noise_rad, friction_range, friction_model
             )
-            watch = _Watch(position_tol_m, rotation_tol_rad)
+            watch = _Watch(position_tol_m, rotation_tol_rad, axisymmetric=axisymmetric)
             results.append(_run_trial(world, scene, reference, draw, k, watch, timing))
             if stop_at_first_failure and not results[-1].passed:
                 break
