@@ -44,11 +44,12 @@ class Framing:
 
 
 FRAMINGS = {
-    1: Framing((-0.15, -0.05, 0.18), (0.5, -0.87, 0.42), 55.0),
+    1: Framing((-0.2, 0.0, 0.05), (0.55, -0.55, 0.45), 52.0),
     2: Framing((0.0, -0.05, 0.18), (0.0, -1.32, 0.62), 50.0),
 }
-"""Per arm count: one arm (base at x = -0.5 m) seen from the table's +x/-y corner, about 1.1 m
-away and ~23° down, its whole reach, the structure and the staging area in the picture; two
+"""Per arm count: one arm (base at x = -0.5 m) seen from the table's +x/-y corner, about 0.9 m
+from the middle of the work area and ~30° down, its base, the structure and the staging area in
+the picture, a 3 cm block about 15 px wide at 400 × 300; two
 arms (bases at x = ±0.5 m) from straight off the -y side, 1.5 m away and ~25° down."""
 MAX_GIF_FRAMES = 240
 """Most frames a GIF keeps (evenly subsampled beyond): bounds its size for long episodes."""
@@ -58,8 +59,8 @@ def animation_view(
     staging_xy_m: Sequence[float] = (0.0, 0.3),
     *,
     arms: int = 1,
-    width_px: int = 320,
-    height_px: int = 240,
+    width_px: int = 400,
+    height_px: int = 300,
 ) -> CameraView:
     """The report's animation camera for a cell of ``arms`` arms (:data:`FRAMINGS`) whose
     blocks are staged around ``staging_xy_m``: sees the arms, the structure and the staging
@@ -112,8 +113,8 @@ class FrameRecorder:
         staging_xy_m: Sequence[float] = (0.0, 0.3),
         arms: int = 1,
         every_s: float = 0.25,
-        width_px: int = 320,
-        height_px: int = 240,
+        width_px: int = 400,
+        height_px: int = 300,
     ) -> FrameRecorder:
         """A recorder through :func:`animation_view` for ``arms`` arms and a layout staged
         at ``staging_xy_m``."""
