@@ -294,11 +294,10 @@ def build(
     return BuildOutcome(result, observer.calls if observer is not None else 0)
 
 
-def cmd_plan(args: argparse.Namespace) -> int:
-    from scl.planning.plan import write_plan
-
+def _plan_of(args: argparse.Namespace):
+    """:func:`make_plan` with the options of ``scl plan`` / ``scl run``."""
     sensing = Sensing(args.sensors, args.colors, args.seed)
-    plan, *_ = make_plan(
+    return make_plan(
         args.target,
         args.initial,
         args.planner,
@@ -307,6 +306,12 @@ def cmd_plan(args: argparse.Namespace) -> int:
         sensing,
         progress=not args.quiet,
     )
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    from scl.planning.plan import write_plan
+
+    plan, *_ = _plan_of(args)
     out = write_plan(plan, args.out)
     print(
         f"{out}: {len(plan.steps)} steps on {plan.num_levels} levels, "
@@ -326,15 +331,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             )
     t0 = time.perf_counter()
     sensing = Sensing(args.sensors, args.colors, args.seed)
-    plan, target, initial, notes = make_plan(
-        args.target,
-        args.initial,
-        args.planner,
-        args.seed,
-        args.weights,
-        sensing,
-        progress=not args.quiet,
-    )
+    plan, target, initial, notes = _plan_of(args)
     assert target is not None and initial is not None
     perception = None
     if args.closed_loop:

@@ -33,6 +33,7 @@ from scl.scenes.generator import (
     GeneratorConfig,
     PhysicsSettings,
     StructureGenerator,
+    WorldUser,
     bridge_ids,
     certify_in_sim,
 )
@@ -540,25 +541,14 @@ class _Layout:
     structure_of: list[int] = field(default_factory=list)
 
 
-class CompactGenerator:
+class CompactGenerator(WorldUser):
     """Generates stable compact structures; the interface of
     :class:`~scl.scenes.generator.StructureGenerator` (one instance per process: it owns a
     :class:`~scl.sim.world.World` unless given one)."""
 
     def __init__(self, config: CompactConfig | None = None, world: World | None = None):
+        super().__init__(world)
         self.config = config or CompactConfig()
-        self._own_world = world is None
-        self.world = world or World()
-
-    def close(self) -> None:
-        if self._own_world:
-            self.world.close()
-
-    def __enter__(self) -> CompactGenerator:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     def generate(self, seed: int) -> GenerationResult:
         """A stable compact scene for ``seed`` (the same seed always gives the same scene)."""
@@ -714,7 +704,7 @@ class SceneGenerator(Protocol):
     def close(self) -> None: ...
 
 
-class MixedGenerator:
+class MixedGenerator(WorldUser):
     """Algorithm 1 and the compact family, chosen per seed by a seeded draw (a share
     ``compact_share`` of the seeds is compact). Both share one world. Algorithm 1's scenes are
     its own, with ``meta["family"] = "algorithm1"`` added."""
@@ -726,8 +716,7 @@ class MixedGenerator:
         compact_share: float = 0.5,
         world: World | None = None,
     ):
-        self._own_world = world is None
-        self.world = world or World()
+        super().__init__(world)
         self.compact_share = compact_share
         self._algorithm1 = StructureGenerator(algorithm1, self.world)
         self._compact = CompactGenerator(compact, self.world)
@@ -743,16 +732,6 @@ class MixedGenerator:
         result = self._algorithm1.generate(seed)
         scene = replace(result.scene, meta={**result.scene.meta, "family": "algorithm1"})
         return replace(result, scene=scene)
-
-    def close(self) -> None:
-        if self._own_world:
-            self.world.close()
-
-    def __enter__(self) -> MixedGenerator:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 def check_family(family: str, objects: tuple[int, int], levels: tuple[int, int]) -> None:

@@ -16,6 +16,7 @@ import math
 import time
 from collections import Counter
 from dataclasses import dataclass, field
+from typing import Self
 
 import numpy as np
 
@@ -196,11 +197,11 @@ def _long_axis(cls: ObjectClass, rest: RestingOrientation) -> tuple[float, float
     return (float(ext[0]), 0.0) if ext[0] >= ext[1] else (float(ext[1]), math.pi / 2)
 
 
-class StructureGenerator:
-    """Generates stable multi-level structures; one instance per process (it owns a World)."""
+class WorldUser:
+    """A generator's PyBullet world: its own (closed with it) or one it was given (left open);
+    a context manager."""
 
-    def __init__(self, config: GeneratorConfig | None = None, world: World | None = None):
-        self.config = config or GeneratorConfig()
+    def __init__(self, world: World | None = None):
         self._own_world = world is None
         self.world = world or World()
 
@@ -208,11 +209,20 @@ class StructureGenerator:
         if self._own_world:
             self.world.close()
 
-    def __enter__(self) -> StructureGenerator:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class StructureGenerator(WorldUser):
+    """Generates stable multi-level structures; one instance per process (it owns a World
+    unless given one)."""
+
+    def __init__(self, config: GeneratorConfig | None = None, world: World | None = None):
+        super().__init__(world)
+        self.config = config or GeneratorConfig()
 
     # -- public ----------------------------------------------------------------------------
     def generate(self, seed: int) -> GenerationResult:
