@@ -501,5 +501,7 @@ def test_plan_shows_its_stages(scene_pair, empty_dir, capsys):
     assert main(args) == 0
     err = capsys.readouterr().err
     assert "... rendering the scene files" in err and "... perceiving both scenes" in err
-    assert main([*args, "--quiet"]) == 0
-    assert "... " not in capsys.readouterr().err
+    assert main([*args, "--quiet", "--json"]) == 0
+    printed = capsys.readouterr()
+    assert "... " not in printed.err
+    assert json.loads(printed.out)["steps"] >= 1  # --json: only the summary on stdout

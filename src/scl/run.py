@@ -313,6 +313,16 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
     plan, *_ = _plan_of(args)
     out = write_plan(plan, args.out)
+    summary = {
+        "plan": str(out),
+        "steps": len(plan.steps),
+        "levels": plan.num_levels,
+        "dependencies": len(plan.dependencies),
+        "planner": plan.planner,
+    }
+    if args.json:
+        print(json.dumps(summary))
+        return 0
     print(
         f"{out}: {len(plan.steps)} steps on {plan.num_levels} levels, "
         f"{len(plan.dependencies)} dependencies, planner {plan.planner}"
@@ -359,6 +369,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         "notes": notes,
     }
     path = write_result(result, plan, args.out, {"planning_wall": t1 - t0}, scored)
+    if args.json:
+        print(json.dumps({"result": str(path), **scored, "failure": result.failure}))
+        return 0
     print(
         f"{path}: success {outcome.success}, completion {outcome.completion:.3f}, "
         f"{outcome.steps_per_object:.2f} steps/object, {result.sim_time_s:.1f} s simulated, "
@@ -630,6 +643,7 @@ def add_run_parsers(sub) -> None:
         p.add_argument("--seed", type=base_seed, default=0, help="initial layout and sensor noise")
         p.add_argument("--weights", help="folder with the weights (default: shipped)")
         p.add_argument("--quiet", action="store_true", help="no stage lines on stderr")
+        p.add_argument("--json", action="store_true", help="print only a JSON summary on stdout")
         add_sensing_arguments(p)
         p.add_argument("--out", required=True, help=f"{'plan' if name == 'plan' else 'result'}"
                        ".json to write")  # fmt: skip
