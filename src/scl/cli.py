@@ -17,7 +17,8 @@ Usage:
     scl evaluate --planner scl|oracle --num-scenes N [--objects 8-10] [--levels 3-3] --seed S
                  [--robots 1|2] [--closed-loop] [--json] [--out DIR (episodes; resumable)]
     scl demo [--out scl-demo] [--seed 0] [--open-loop] [--objects A-B] [--levels A-B]
-             [--robots 1|2] [--quiet] [--no-animation]
+             [--robots 1|2] [--family algorithm1|compact|mixed] [--planner scl|oracle]
+             [--quiet] [--no-animation]
 """
 
 from __future__ import annotations
