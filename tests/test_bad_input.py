@@ -421,6 +421,8 @@ def test_a_capture_with_a_camera_folder_missing_is_refused(empty_dir, capsys):
         ),
         (["generate", "--num-scenes", "1", "--seed", "0", "--out", "g", "--workers", "0"], ">= 1"),
         (["evaluate-perception", "--data", ".", "--noise-seed", "-3"], ">= 0"),
+        (["train", "segmenter", "--data", ".", "--out", "w.safetensors", "--lr", "-1e-3"], "> 0"),
+        (["evaluate", "--num-scenes", "1", "--seed", "0", "--wall-budget", "-inf"], "finite"),
     ],
 )
 def test_numbers_are_checked_before_any_work(args, needle, empty_dir, capsys):

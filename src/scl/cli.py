@@ -24,6 +24,7 @@ Usage:
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -41,8 +42,17 @@ resolution = int_between(16, MAX_RESOLUTION)
 rig_center = float_between(-MAX_CENTER_M, MAX_CENTER_M)
 
 
+#: what argparse must take as a (negative) number, not an option: argparse's own pattern misses
+#: exponents (``-1e-3``) and ``-inf``, and then says "expected one argument"
+_NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\d*\.\d+)([eE][-+]?\d+)?$|^-(inf|nan)$", re.I)
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors (``scl <cmd>: error: …``) and exit code 2."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = _NEGATIVE_NUMBER
 
     def error(self, message: str) -> None:  # type: ignore[override]
         self.exit(2, f"{self.prog}: error: {message}\n")
