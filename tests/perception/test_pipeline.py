@@ -6,6 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+import torch
 
 from perception.scenes import with_depth
 from scl.core.observation import Observation
@@ -27,6 +28,9 @@ from scl.perception.pipeline import (
 
 @pytest.fixture(scope="module")
 def untrained():
+    # seeded: the weights must not depend on which tests ran before in the same worker (an
+    # untrained classifier's random classes decide which fits survive)
+    torch.manual_seed(0)
     return PerceptionModels(
         PointNet2Segmenter(PointNet2SegmenterConfig.light()).eval(),
         PointNet2Classifier(PointNet2ClassifierConfig.light()).eval(),
