@@ -260,6 +260,7 @@ def run_case(case: Case, template: Path, scl: str) -> dict:
         "traceback": traceback,
         "left_behind": left[:10],
         "changed": changed[:10],
+        "interrupted_after_s": case.interrupt_after_s,
         "kept_after_interrupt": kept,
         "ok": ok,
         "seconds": round(time.perf_counter() - t0, 1),
@@ -301,8 +302,11 @@ def main(argv: list[str] | None = None) -> int:
         "cases": len(rows),
         "ok": sum(r["ok"] for r in rows),
         "tracebacks": sum(r["traceback"] for r in rows),
-        "left_files": sum(
-            bool(r["left_behind"] or r["changed"]) for r in rows if r["expected"] == "refused"
+        "left_files": sum(  # refusals that created or changed a file (^C to a resumable command
+            # keeps what it finished, by design: not counted)
+            bool(r["left_behind"] or r["changed"])
+            for r in rows
+            if r["expected"] == "refused" and r["kept_after_interrupt"] is None
         ),
         "rows": rows,
     }
