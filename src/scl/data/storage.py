@@ -24,6 +24,7 @@ import numpy as np
 
 from scl.core.errors import DatasetError, SceneFormatError
 from scl.core.observation import CameraFrame, CameraView, Observation
+from scl.core.outputs import write_text_atomic
 from scl.core.scene import SceneSpec, read_scene, scene_from_dict, scene_to_json
 
 DATASET_FORMAT = "scl.dataset/1"
@@ -170,14 +171,8 @@ def write_record(paths: DatasetPaths, record: SceneRecord) -> None:
         f.attrs["complete"] = True
     tmp.replace(rec_path)
     if record.initial is not None:
-        _write_text(paths.initial(record.index), initial_json)
-    _write_text(paths.scene(record.index), target_json)
-
-
-def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(path)
+        write_text_atomic(paths.initial(record.index), initial_json)
+    write_text_atomic(paths.scene(record.index), target_json)
 
 
 def read_record(paths: DatasetPaths, index: int, observations: bool = True) -> SceneRecord:

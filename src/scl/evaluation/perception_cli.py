@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from scl.core.outputs import write_text_atomic
 from scl.data.seeds import EVAL_NOISE_SEED
 
 
@@ -74,8 +75,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
     summary["refine"] = not args.no_refine
     text = json.dumps(summary, indent=1)
     if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(text + "\n")
+        write_text_atomic(args.out, text + "\n")
     if args.json:
         print(text)
     else:

@@ -36,6 +36,7 @@ from scl.scenes.generator import (
     WorldUser,
     bridge_ids,
     certify_in_sim,
+    check_ranges,
 )
 from scl.scenes.placement import CollisionWorld, Placement, rested_pose
 from scl.sim.robustness import robust_stability
@@ -507,22 +508,15 @@ class CompactConfig:
     robust_trials: int = 0
 
     def __post_init__(self) -> None:
-        if self.robust_trials < 0:
-            raise ValueError(f"robust_trials must be >= 0, got {self.robust_trials}")
-        lo, hi = self.objects
-        if not (1 <= lo <= hi):
-            raise ValueError(f"objects range {lo}-{hi} must satisfy 1 <= A <= B")
-        klo, khi = self.levels
-        if not (1 <= klo <= khi):
-            raise ValueError(f"levels range {klo}-{khi} must satisfy 1 <= A <= B")
-        if klo > lo:
-            raise ValueError(f"{klo} levels need at least {klo} objects, range is {lo}-{hi}")
+        check_ranges(self.objects, self.levels, self.robust_trials)
         unknown = sorted(set(self.kinds) - set(KINDS))
         if unknown or not self.kinds:
             raise ValueError(f"compact kinds must be among {', '.join(KINDS)}: {unknown}")
         reach = max(MAX_LEVELS_BY_KIND[k] for k in self.kinds)
-        if klo > reach:
-            raise ValueError(f"compact structures reach at most {reach} levels, asked {klo}")
+        if self.levels[0] > reach:
+            raise ValueError(
+                f"compact structures reach at most {reach} levels, asked {self.levels[0]}"
+            )
         if not 0.0 <= self.max_gap_m <= 0.005:
             raise ValueError(f"max_gap_m must be in [0, 0.005], got {self.max_gap_m}")
 

@@ -108,16 +108,8 @@ class GeneratorConfig:
     robust_trials: int = 0
 
     def __post_init__(self) -> None:
-        if self.robust_trials < 0:
-            raise ValueError(f"robust_trials must be >= 0, got {self.robust_trials}")
-        lo, hi = self.objects
-        if not (1 <= lo <= hi):
-            raise ValueError(f"objects range {lo}-{hi} must satisfy 1 <= A <= B")
-        klo, khi = self.levels
-        if not (1 <= klo <= khi):
-            raise ValueError(f"levels range {klo}-{khi} must satisfy 1 <= A <= B")
-        if klo > lo:  # the object count is drawn first: every draw must allow klo levels
-            raise ValueError(f"{klo} levels need at least {klo} objects, range is {lo}-{hi}")
+        check_ranges(self.objects, self.levels, self.robust_trials)
+        khi = self.levels[1]
         if self.level_caps is not None:
             if any(c < 1 for c in self.level_caps):
                 raise ValueError("level caps must be >= 1")
@@ -128,6 +120,21 @@ class GeneratorConfig:
     def physics(self) -> PhysicsSettings:
         """The settings of the drop and the stability test."""
         return PhysicsSettings(self.drop_s, self.settle_s, self.hold_s, self.acceptance_margin)
+
+
+def check_ranges(objects: tuple[int, int], levels: tuple[int, int], robust_trials: int = 0) -> None:
+    """Raise ``ValueError`` for ranges no generator can draw from: ``1 <= A <= B`` for both, and
+    at least as many objects as levels in every draw (the object count is drawn first)."""
+    if robust_trials < 0:
+        raise ValueError(f"robust_trials must be >= 0, got {robust_trials}")
+    lo, hi = objects
+    if not (1 <= lo <= hi):
+        raise ValueError(f"objects range {lo}-{hi} must satisfy 1 <= A <= B")
+    klo, khi = levels
+    if not (1 <= klo <= khi):
+        raise ValueError(f"levels range {klo}-{khi} must satisfy 1 <= A <= B")
+    if klo > lo:
+        raise ValueError(f"{klo} levels need at least {klo} objects, range is {lo}-{hi}")
 
 
 @dataclass(frozen=True)

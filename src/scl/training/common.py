@@ -18,6 +18,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from scl.core.outputs import write_text_atomic
 from scl.models.io import load_model, save_model
 
 
@@ -83,8 +84,7 @@ def save_checkpoint(
     tmp = ck / "optimizer.pt.tmp"
     torch.save(optimizer.state_dict(), tmp)
     tmp.replace(ck / "optimizer.pt")
-    (ck / "state.json.tmp").write_text(json.dumps(state, indent=1, sort_keys=True))
-    (ck / "state.json.tmp").replace(ck / "state.json")
+    write_text_atomic(ck / "state.json", json.dumps(state, indent=1, sort_keys=True))
 
 
 def load_checkpoint(

@@ -37,6 +37,7 @@ import torch
 from torch import nn
 from torch.nn import functional
 
+from scl.core.outputs import write_text_atomic
 from scl.models.dependency import DependencyModel, DependencyModelConfig
 from scl.models.io import config_from_dict, config_to_dict, load_model, save_model
 from scl.models.posenc import PositionalEncoder, PositionalEncoderConfig
@@ -198,8 +199,7 @@ def _save_ckpt(out: Path, model: nn.Module, opt: torch.optim.Optimizer, state: d
     save_model(model, ck / "model.safetensors")
     torch.save(opt.state_dict(), ck / "optimizer.pt.tmp")
     (ck / "optimizer.pt.tmp").replace(ck / "optimizer.pt")
-    (ck / "state.json.tmp").write_text(json.dumps(state, indent=1, sort_keys=True))
-    (ck / "state.json.tmp").replace(ck / "state.json")
+    write_text_atomic(ck / "state.json", json.dumps(state, indent=1, sort_keys=True))
 
 
 def _make_optimizer(model: nn.Module, cfg: DependencyTrainConfig) -> torch.optim.Optimizer:
