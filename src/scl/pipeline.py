@@ -3,7 +3,8 @@ inventory → correspondence → dependency graph → plan.
 
 :func:`plan_from_observations` perceives the target and the initial scene from RGB-D only,
 reconciles the target's classes with the blocks seen in the initial scene
-(:func:`classes_from_inventory`), pairs initial with target objects (per-class Hungarian
+(:func:`scl.perception.explain.explain_inventory`: classes, and blocks merged, split or
+missed), pairs initial with target objects (per-class Hungarian
 assignment, minimal rotation), predicts the dependency graph of the target objects and writes
 the plan in perception's own ids (the detection indices, CONTRACT.md §5), with every step's
 perceived class. Nothing here reads a
@@ -33,7 +34,7 @@ from scl.perception.correspondence import (
     resting_pose,
 )
 from scl.perception.errors import PerceptionError
-from scl.perception.inventory import inventory_proposals
+from scl.perception.explain import explain_inventory
 from scl.perception.occupancy import OccupancyConfig, occupied_columns
 from scl.perception.pipeline import (
     DetectedObject,
@@ -41,7 +42,6 @@ from scl.perception.pipeline import (
     PerceptionModels,
     PerceptionResult,
     perceive_detailed,
-    refit_as,
 )
 from scl.planning.features import detection_centroids
 from scl.planning.plan import Plan, obstacle_entries
@@ -66,35 +66,6 @@ def plan_pose(class_index: int, pose: Pose) -> Pose:
     position = rested.position_array.copy()
     position[2] -= low
     return Pose.from_arrays(position, rested.orientation_array)
-
-
-INVENTORY_FIT_SLACK = 0.02
-"""A target detection takes the class the inventory proposes when the refit's score is at most
-this much below its own fit's."""
-
-
-def classes_from_inventory(
-    target: PerceptionResult,
-    inventory: list[DetectedObject],
-    config: PerceptionConfig | None = None,
-) -> list[DetectedObject]:
-    """The target's detections with their classes reconciled with the blocks seen in the
-    initial scene (:mod:`scl.perception.inventory`): a proposed class is taken when its mesh,
-    refitted on the same points, explains them about as well as the detection's own."""
-    objects = list(target.objects)
-    proposals = inventory_proposals(
-        [d.class_probabilities for d in objects],
-        [d.class_index for d in objects],
-        [d.class_index for d in inventory],
-    )
-    for proposal in proposals:
-        own = objects[proposal.index]
-        alt = refit_as(target, proposal.index, proposal.class_index, config)
-        if own.pose_fit is None or alt.pose_fit is None:
-            continue
-        if alt.pose_fit.score >= own.pose_fit.score - INVENTORY_FIT_SLACK:
-            objects[proposal.index] = alt
-    return objects
 
 
 @dataclass(frozen=True)
@@ -151,7 +122,8 @@ def plan_from_observations(
     target_result = _perceive(target_observation, models.perception, config)
     initial_result = _perceive(initial_observation, models.perception, config)
     initials = initial_result.objects
-    targets = classes_from_inventory(target_result, initials, config)
+    target_result = explain_inventory(target_result, initials, models.perception, config)
+    targets = target_result.objects
     for name, found, obs in (
         ("target", targets, target_observation),
         ("initial", initials, initial_observation),

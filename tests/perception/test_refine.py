@@ -6,7 +6,7 @@ import numpy as np
 
 from scl.perception.fusion import fuse_observation
 from scl.perception.metrics import match_instances
-from scl.perception.pipeline import PerceptionConfig, _fit_hypothesis
+from scl.perception.pipeline import PerceptionConfig, fit_hypothesis
 from scl.perception.pose import DepthView
 from scl.perception.refine import RefineConfig, refine_instances, suppress_duplicates
 
@@ -45,14 +45,14 @@ def test_refinement_repairs_a_split_and_a_merge(scene_and_obs):
         (cyl[order[len(cyl) // 2 :]], onehot(2)),
     ] + [(np.flatnonzero(ids == k), onehot(k)) for k in (0, 1, 3)]
     hyps = [
-        _fit_hypothesis(cloud, idx, p, None, views, cfg, seed=k)
+        fit_hypothesis(cloud, idx, p, None, views, cfg, seed=k)
         for k, (idx, p) in enumerate(proposals)
     ]
 
     def fit_new(idx, hint, quick=False):
         # A perfect classifier: the class of the object most of the points belong to.
         major = int(np.bincount(ids[idx][ids[idx] >= 0]).argmax())
-        return _fit_hypothesis(
+        return fit_hypothesis(
             cloud, idx, onehot(major), hint, views, cfg, seed=99, fallback=not quick
         )
 
@@ -86,7 +86,7 @@ def _perfect_fit_new(cloud, scene, views, cfg):
     def fit_new(idx, hint, quick=False):
         major = int(np.bincount(ids[idx][ids[idx] >= 0]).argmax())
         p = np.eye(8)[scene.object(major).class_index]
-        return _fit_hypothesis(cloud, idx, p, hint, views, cfg, seed=99, fallback=not quick)
+        return fit_hypothesis(cloud, idx, p, hint, views, cfg, seed=99, fallback=not quick)
 
     return fit_new
 
@@ -133,7 +133,7 @@ def test_two_stacked_cubes_of_different_colour_are_told_apart_from_a_cuboid():
         cloud = fuse_observation(obs)
         views = DepthView.from_observation(obs)
         both = np.flatnonzero(cloud.object_ids >= 0)
-        cuboid = _fit_hypothesis(cloud, both, np.eye(8)[7], None, views, cfg, seed=0)
+        cuboid = fit_hypothesis(cloud, both, np.eye(8)[7], None, views, cfg, seed=0)
         assert cuboid.fit.inlier_fraction > 0.95  # the merge explains the points perfectly
         fit_new = _perfect_fit_new(cloud, scene, views, cfg)
         results[mode] = refine_instances(cloud, [cuboid], fit_new, views, cfg.pose)
@@ -182,7 +182,7 @@ def test_a_fit_floating_over_nothing_is_lowered_onto_the_table():
     for obj in scene.objects:
         idx = np.flatnonzero(cloud.object_ids == obj.id)
         hyps.append(
-            _fit_hypothesis(cloud, idx, np.eye(8)[obj.class_index], None, views, cfg, seed=1)
+            fit_hypothesis(cloud, idx, np.eye(8)[obj.class_index], None, views, cfg, seed=1)
         )
     truth = [h.fit.pose.position_array.copy() for h in hyps]
     raised = Pose.from_arrays(truth[0] + [0, 0, 0.012], hyps[0].fit.pose.orientation_array)

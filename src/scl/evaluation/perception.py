@@ -20,6 +20,10 @@ perceived from the images alone and compared with the simulator's ground truth:
   Agreement with the true-pose assignment and with the generator's (arbitrary) pairing are
   reported too;
 - **seconds per scene** for each stage.
+
+A target is scored as the method interprets it: against the inventory of blocks perceived in
+its initial scene (:mod:`scl.perception.explain`; ``inventory=False`` scores perception of the
+target alone, an ablation).
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ import sys
 import time
 import warnings
 from collections import defaultdict
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +44,7 @@ from scl.data.seeds import EVAL_NOISE_SEED
 from scl.objects.catalog import get_class
 from scl.objects.symmetry import symmetric_orientation_error
 from scl.perception.correspondence import PosedObject, cost_matrix, match_objects
+from scl.perception.explain import explain_inventory
 from scl.perception.metrics import match_instances
 from scl.perception.pipeline import (
     DetectedObject,
@@ -246,8 +252,12 @@ def evaluate_perception(
     config: PerceptionConfig | None = None,
     progress: bool = True,
     sensors: str = "realistic",
+    inventory: bool = True,
 ) -> dict[str, Any]:
-    """Run perception on every index of ``data_dir`` and summarise (see the module docstring)."""
+    """Run perception on every index of ``data_dir`` and summarise (see the module docstring).
+    With ``inventory`` (the method's way), a target is interpreted against the blocks perceived
+    in its initial scene (:func:`scl.perception.explain.explain_inventory`) before it is
+    scored."""
     from scl.data.storage import DatasetPaths, read_record, require_observations
     from scl.training.data import sensed_observation
 
@@ -294,11 +304,24 @@ def evaluate_perception(
     for index in indices:
         rec = read_record(paths, index)
         dets: dict[str, tuple[dict[int, DetectedObject], list[DetectedObject]]] = {}
+        perceived: dict[str, tuple[SceneSpec, PerceptionResult]] = {}
         for which, scene, obs in rec.observed():
             noisy = sensed_observation(obs, sensors, noise_seed, index, which)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", UserWarning)
-                result = perceive_detailed(noisy, models, config, oracle=oracle, scene=scene)
+                perceived[which] = (
+                    scene,
+                    perceive_detailed(noisy, models, config, oracle=oracle, scene=scene),
+                )
+        if inventory and "target" in perceived and "initial" in perceived:
+            t_explain = time.perf_counter()
+            scene, target = perceived["target"]
+            target = explain_inventory(target, perceived["initial"][1].objects, models, config)
+            seconds = time.perf_counter() - t_explain
+            timings = {**target.timings_s, "inventory": seconds}
+            timings["total"] = timings.get("total", 0.0) + seconds
+            perceived["target"] = (scene, replace(target, timings_s=timings))
+        for which, (scene, result) in perceived.items():
             observations += 1
             before = {k: acc[k] for k in _KIND_COUNTERS}
             dets[which] = (_score_observation(result, scene, acc), result.objects)
@@ -329,6 +352,7 @@ def evaluate_perception(
         "scenes": n,
         "observations": observations,
         "oracle": oracle,
+        "inventory": inventory,
         "sensors": sensors,
         "noise_seed": noise_seed,
         "instance_recovery_iou50": acc["recovered"] / max(acc["objects_seen"], 1),

@@ -39,6 +39,12 @@ def add_evaluate_parser(sub) -> None:
     ev.add_argument(
         "--no-refine", action="store_true", help="ablation: keep the segmenter's instances"
     )
+    ev.add_argument(
+        "--no-inventory",
+        action="store_true",
+        help="ablation: score each target as perceived alone, not against the blocks seen in "
+        "its initial scene",
+    )
     ev.add_argument("--out", default=None, help="also write the summary JSON here")
     ev.add_argument("--json", action="store_true", help="print only the summary JSON")
     ev.set_defaults(func=run_evaluate, outputs={"out": Output("file")})
@@ -70,6 +76,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
         config=config,
         progress=not args.json,
         sensors=args.sensors,
+        inventory=not args.no_inventory,
     )
     summary["command"] = "scl " + " ".join(sys.argv[1:]) if sys.argv[1:] else None
     summary["refine"] = not args.no_refine

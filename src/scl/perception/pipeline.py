@@ -205,7 +205,9 @@ def _oracle_segments(cloud: FusedCloud) -> tuple[list[NDArray[np.intp]], list[in
     return [np.flatnonzero(cloud.object_ids == i) for i in ids], ids
 
 
-def _majority_id(cloud: FusedCloud, idx: NDArray[np.intp]) -> int | None:
+def majority_source_id(cloud: FusedCloud, idx: NDArray[np.intp]) -> int | None:
+    """The simulator id most of the points ``idx`` came from, where the cloud carries instance
+    masks (datasets, for scoring); ``None`` otherwise (cameras, captures)."""
     if cloud.object_ids is None or len(idx) == 0:
         return None
     ids, counts = np.unique(cloud.object_ids[idx], return_counts=True)
@@ -248,7 +250,7 @@ def perceive_detailed(
         segout = segment_cloud_detailed(cloud, models.segmenter, cfg.segmentation)
         segments = [s.indices for s in segout.segments]
         centres = [s.center_world for s in segout.segments]
-        source_ids = [_majority_id(cloud, s) for s in segments]
+        source_ids = [majority_source_id(cloud, s) for s in segments]
     else:
         segments, ids = _oracle_segments(cloud)
         centres = [None] * len(segments)
@@ -263,7 +265,7 @@ def perceive_detailed(
         return None if segout is None else segout.class_votes(idx)
 
     t2 = time.perf_counter()
-    cls_probs, embs = _classify(models, cloud, segments, cfg)
+    cls_probs, embs = classify_point_sets(models, cloud, segments, cfg)
     gt = {o.id: o for o in scene.objects} if scene is not None else {}
     if oracle in ("classes", "full"):
         for k, oid in enumerate(source_ids):
@@ -278,7 +280,7 @@ def perceive_detailed(
         for k, idx in enumerate(segments):
             o = gt[source_ids[k]]
             objects.append(
-                _detected(
+                detected_object(
                     len(objects),
                     cloud,
                     idx,
@@ -299,7 +301,7 @@ def perceive_detailed(
         return PerceptionResult(objects, cloud, segments, timings, views)
 
     hyps = [
-        _fit_hypothesis(cloud, idx, probs[k], centres[k], views, cfg, cfg.seed + k)
+        fit_hypothesis(cloud, idx, probs[k], centres[k], views, cfg, cfg.seed + k)
         for k, idx in enumerate(segments)
     ]
     timings["pose"] = time.perf_counter() - t3
@@ -310,22 +312,22 @@ def perceive_detailed(
         def fit_new(
             idx: NDArray[np.intp], hint: NDArray[np.float64] | None, quick: bool = False
         ) -> Hypothesis:
-            p_new, _ = _classify(models, cloud, [idx], cfg)
+            p_new, _ = classify_point_sets(models, cloud, [idx], cfg)
             counter[0] += 1
             p_comb = _combine(p_new[0], votes_of(idx), cfg)
-            return _fit_hypothesis(
+            return fit_hypothesis(
                 cloud, idx, p_comb, hint, views, cfg, cfg.seed + counter[0], fallback=not quick
             )
 
         hyps = refine_instances(cloud, hyps, fit_new, views, cfg.pose, cfg.refine)
         # Final point sets: classify again (embeddings of what each object really owns) and let
         # a confident change of mind be tested against the fit.
-        cls_probs, embs = _classify(models, cloud, [h.indices for h in hyps], cfg)
+        cls_probs, embs = classify_point_sets(models, cloud, [h.indices for h in hyps], cfg)
         probs = [_combine(cls_probs[k], votes_of(h.indices), cfg) for k, h in enumerate(hyps)]
         for k, h in enumerate(hyps):
             top = int(np.argmax(probs[k]))
             if top != h.class_index and probs[k][top] >= 0.5:
-                alt = _fit_hypothesis(
+                alt = fit_hypothesis(
                     cloud,
                     h.indices,
                     probs[k],
@@ -338,7 +340,7 @@ def perceive_detailed(
                 if _value(alt, probs[k], cfg) > _value(h, probs[k], cfg):
                     hyps[k] = alt
         hyps = finalize_ownership(cloud, hyps, cfg.refine)
-        cls_probs, embs = _classify(models, cloud, [h.indices for h in hyps], cfg)
+        cls_probs, embs = classify_point_sets(models, cloud, [h.indices for h in hyps], cfg)
         probs = [_combine(cls_probs[k], votes_of(h.indices), cfg) for k, h in enumerate(hyps)]
     timings["refine"] = time.perf_counter() - t4
     kept: list[NDArray[np.intp]] = []
@@ -349,7 +351,7 @@ def perceive_detailed(
         p = probs[k]
         conf = _confidence(p, h.class_index, h.fit)
         objects.append(
-            _detected(
+            detected_object(
                 len(objects),
                 cloud,
                 h.indices,
@@ -361,7 +363,7 @@ def perceive_detailed(
                 conf,
                 h.fit,
                 h.center_hint_world,
-                _majority_id(cloud, h.indices),
+                majority_source_id(cloud, h.indices),
                 votes_of(h.indices),
             )
         )
@@ -376,12 +378,14 @@ def _confidence(p: NDArray[np.float64], class_index: int, fit: PoseEstimate) -> 
     return float(np.clip(p[class_index], 0, 1) * np.clip(fit.score, 0, 1))
 
 
-def _classify(
+def classify_point_sets(
     models: PerceptionModels,
     cloud: FusedCloud,
     segments: list[NDArray[np.intp]],
     cfg: PerceptionConfig,
 ) -> tuple[NDArray[np.float64], NDArray[np.float32]]:
+    """``(probabilities (K, 8), embeddings (K, 256))`` of the point sets ``segments`` (indices
+    into ``cloud``); zeros without a classifier (oracle modes)."""
     if models.classifier is None:
         return np.zeros((len(segments), 8)), np.zeros((len(segments), 256), dtype=np.float32)
     return classify_segments(
@@ -414,7 +418,7 @@ def _value(h: Hypothesis, p: NDArray[np.float64], cfg: PerceptionConfig) -> floa
     return h.fit.score + cfg.class_prior_weight * float(np.log(max(p[h.class_index], 1e-9)))
 
 
-def _fit_hypothesis(
+def fit_hypothesis(
     cloud: FusedCloud,
     idx: NDArray[np.intp],
     p: NDArray[np.float64],
@@ -462,7 +466,10 @@ def _fit_hypothesis(
     return best
 
 
-def _detected(index, cloud, idx, cls, p, p_cls, emb, pose, conf, fit, centre, source, votes):
+def detected_object(index, cloud, idx, cls, p, p_cls, emb, pose, conf, fit, centre, source, votes):
+    """A :class:`DetectedObject` from its parts (the fields in that order; ``idx`` the point
+    indices into ``cloud``; ``centre`` the segmenter's centre, the pose's position when
+    ``None``)."""
     center = centre if centre is not None else pose.position_array
     return DetectedObject(
         index=index,
@@ -493,7 +500,7 @@ def refit_as(
     cfg = config or PerceptionConfig()
     det = result.objects[k]
     idx = result.segments[k]
-    h = _fit_hypothesis(
+    h = fit_hypothesis(
         result.cloud,
         idx,
         det.class_probabilities,

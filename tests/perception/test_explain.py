@@ -1,0 +1,172 @@
+"""The target's interpretation reconciled with the inventory: merged, split and missed blocks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from scl.core.scene import ObjectSpec, SceneSpec
+from scl.perception.explain import explain_inventory
+from scl.perception.fusion import fuse_observation
+from scl.perception.pipeline import (
+    PerceptionConfig,
+    PerceptionModels,
+    PerceptionResult,
+    detected_object,
+    fit_hypothesis,
+)
+from scl.perception.pose import DepthView
+
+from .scenes import _rested
+
+NO_MODELS = PerceptionModels(None, None)  # classes come from the fits; embeddings are zeros
+
+
+def _render_single_colour(scene: SceneSpec, seed: int = 3, colours: str = "single"):
+    """The scene as the cameras see it with every block of one colour (no colour seams), or
+    with ``colours="random"``, a random colour per block."""
+    from scl.sim.camera import DepthNoise, default_rig
+    from scl.sim.sensors import Appearance
+    from scl.sim.world import World
+
+    world = World(appearance=Appearance(colours, seed))
+    try:
+        world.spawn_scene(scene)
+        return world.observe(
+            default_rig(resolution=256), rng=np.random.default_rng(seed), noise=DepthNoise.default()
+        )
+    finally:
+        world.close()
+
+
+def _perceived(obs, proposals: list[tuple[np.ndarray, int]]) -> PerceptionResult:
+    """A perception result whose detections are ``(point indices, class)`` fitted as given."""
+    cloud = fuse_observation(obs)
+    views = DepthView.from_observation(obs)
+    cfg = PerceptionConfig()
+    objects, segments = [], []
+    for k, (idx, c) in enumerate(proposals):
+        p = np.eye(8)[c] * 0.99 + 0.01 / 8
+        h = fit_hypothesis(cloud, idx, p, None, views, cfg, seed=k, classes=[c])
+        objects.append(
+            detected_object(
+                k, cloud, idx, c, p, p, np.zeros(256, np.float32), h.fit.pose, 0.9, h.fit,
+                None, None, None,
+            )
+        )  # fmt: skip
+        segments.append(idx)
+    return PerceptionResult(objects, cloud, segments, {}, views)
+
+
+def _inventory(classes: list[int]):
+    """Inventory detections of these classes (only the class matters)."""
+    return [type("Seen", (), {"class_index": c})() for c in classes]
+
+
+def _near_truth(result: PerceptionResult, scene: SceneSpec, tol_m: float = 0.004) -> bool:
+    """Every block of ``scene`` has a detection of its class within ``tol_m``, one each."""
+    left = list(result.objects)
+    for obj in scene.objects:
+        hit = [
+            d
+            for d in left
+            if d.class_index == obj.class_index
+            and np.linalg.norm(d.pose.position_array - obj.pose.position_array) < tol_m
+        ]
+        if not hit:
+            return False
+        left.remove(hit[0])
+    return not left
+
+
+def _two_cubes_in_a_row() -> SceneSpec:
+    """Two cubes side by side, 0.5 mm apart: one lying cuboid to the eye."""
+    return SceneSpec(
+        (
+            ObjectSpec(0, "cube", _rested("cube", "upright", (-0.01525, 0.0), 0.0)),
+            ObjectSpec(1, "cube", _rested("cube", "upright", (0.01525, 0.0), 0.0)),
+        ),
+        (),
+    )
+
+
+@pytest.fixture(scope="module")
+def two_cubes_in_a_row():
+    scene = _two_cubes_in_a_row()
+    return scene, _render_single_colour(scene)
+
+
+def test_two_touching_cubes_seen_as_one_cuboid_become_two_cubes_where_colours_differ():
+    scene = _two_cubes_in_a_row()
+    obs = _render_single_colour(scene, seed=1, colours="random")
+    cloud = fuse_observation(obs)
+    from scl.perception.refine import chromaticity
+
+    medians = [np.median(chromaticity(cloud.colors[cloud.object_ids == k]), axis=0) for k in (0, 1)]
+    assert np.linalg.norm(medians[0] - medians[1]) > 0.08  # the seed gives two clear colours
+    both = np.flatnonzero(cloud.object_ids >= 0)
+    merged = _perceived(obs, [(both, 7)])
+    assert merged.objects[0].pose_fit.inlier_fraction > 0.9  # the cuboid explains them well
+    out = explain_inventory(merged, _inventory([0, 0]), NO_MODELS)
+    assert _near_truth(out, scene), [(d.class_index, d.pose.position) for d in out.objects]
+    assert len(out.segments) == len(out.objects) == 2
+
+
+def test_alike_blocks_of_one_colour_are_not_split_on_the_counts_alone(two_cubes_in_a_row):
+    """One good cuboid fit of one colour: the counts say two cubes, nothing else does (a real
+    cuboid elsewhere would be split as readily), so the detection stays."""
+    _, obs = two_cubes_in_a_row
+    cloud = fuse_observation(obs)
+    merged = _perceived(obs, [(np.flatnonzero(cloud.object_ids >= 0), 7)])
+    out = explain_inventory(merged, _inventory([0, 0]), NO_MODELS)
+    assert [d.class_index for d in out.objects] == [7]
+
+
+def test_an_inventory_that_agrees_changes_nothing(two_cubes_in_a_row):
+    _, obs = two_cubes_in_a_row
+    cloud = fuse_observation(obs)
+    both = np.flatnonzero(cloud.object_ids >= 0)
+    merged = _perceived(obs, [(both, 7)])
+    out = explain_inventory(merged, _inventory([7]), NO_MODELS)
+    assert [d.class_index for d in out.objects] == [7]
+    assert out.objects[0].pose == merged.objects[0].pose
+
+
+def test_a_lying_cuboid_split_in_two_cube_detections_becomes_one_cuboid():
+    scene = SceneSpec(
+        (ObjectSpec(0, "cuboid", _rested("cuboid", "lying", (0.0, 0.0), 0.4)),),
+        (),
+    )
+    obs = _render_single_colour(scene)
+    cloud = fuse_observation(obs)
+    idx = np.flatnonzero(cloud.object_ids == 0)
+    # Split the cuboid's points across its long axis (x of the yawed frame).
+    axis = np.array([np.cos(0.4), np.sin(0.4), 0.0])
+    along = (cloud.points_world[idx] - cloud.points_world[idx].mean(axis=0)) @ axis
+    split = _perceived(obs, [(idx[along < 0], 0), (idx[along >= 0], 0)])
+    out = explain_inventory(split, _inventory([7]), NO_MODELS)
+    assert _near_truth(out, scene)
+
+
+def test_a_block_no_detection_covers_is_found_in_the_leftover_points():
+    scene = SceneSpec(
+        (
+            ObjectSpec(0, "cube", _rested("cube", "upright", (-0.04, 0.0), 0.2)),
+            ObjectSpec(1, "cylinder", _rested("cylinder", "upright", (0.04, 0.02), 0.0)),
+        ),
+        (),
+    )
+    obs = _render_single_colour(scene)
+    cloud = fuse_observation(obs)
+    seen = _perceived(obs, [(np.flatnonzero(cloud.object_ids == 0), 0)])
+    out = explain_inventory(seen, _inventory([0, 1]), NO_MODELS)
+    assert _near_truth(out, scene)
+    # Without the cylinder in the inventory nothing is invented.
+    assert len(explain_inventory(seen, _inventory([0]), NO_MODELS).objects) == 1
+
+
+def test_no_inventory_leaves_the_result_as_it_is(two_cubes_in_a_row):
+    _, obs = two_cubes_in_a_row
+    cloud = fuse_observation(obs)
+    merged = _perceived(obs, [(np.flatnonzero(cloud.object_ids >= 0), 7)])
+    assert explain_inventory(merged, [], NO_MODELS) is merged
