@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -215,6 +216,21 @@ def test_training_is_seeded_and_resumes_exactly(scenes, tmp_path):
     ck_c = load_model(tmp_path / "c.ckpt" / "model.safetensors").state_dict()
     for k, v in ck_a.items():
         assert torch.equal(v, ck_c[k]), k
+
+
+def test_fine_tuning_starts_from_the_given_weights_and_keeps_their_network(scenes, tmp_path):
+    base = tmp_path / "base.safetensors"
+    first = []
+    train_dependency(scenes, scenes[:4], base, _cfg(epochs=6), first.append)
+    tuned = tmp_path / "tuned.safetensors"
+    records = []
+    other = dataclasses.replace(TINY, residual=not TINY.residual)  # ignored: the init's own
+    train_dependency(
+        scenes, scenes[:4], tuned, _cfg(epochs=1, model=other, init=str(base)), records.append
+    )
+    assert load_model(tuned).config == load_model(base).config
+    # It starts where the base ended, not from a fresh initialisation.
+    assert records[0]["loss"] < first[0]["loss"]
 
 
 # ---------------------------------------------------------------- real (tiny) dataset, CLI

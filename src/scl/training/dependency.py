@@ -41,6 +41,7 @@ from scl.core.outputs import write_text_atomic
 from scl.models.dependency import DependencyModel, DependencyModelConfig
 from scl.models.io import config_from_dict, config_to_dict, load_model, save_model
 from scl.models.posenc import PositionalEncoder, PositionalEncoderConfig
+from scl.training.common import warm_start
 from scl.training.graph_data import SceneGraph, batch_logits, collate_graphs
 from scl.training.graph_metrics import (
     GraphMetrics,
@@ -90,6 +91,8 @@ class DependencyTrainConfig:
         threads: Torch intra-op threads (``None``: leave torch's setting).
         patience: Stop after this many epochs without a better validation score.
         posenc: Positional encoder of the centroids (the paper's: scale 1, no offset).
+        init: Dependency weights to fine-tune from (their network configuration replaces
+            ``model``; a fresh optimizer and schedule).
     """
 
     model: DependencyModelConfig = field(default_factory=DependencyModelConfig.light)
@@ -107,6 +110,7 @@ class DependencyTrainConfig:
     threads: int | None = None
     patience: int | None = None
     posenc: PositionalEncoderConfig = field(default_factory=PositionalEncoderConfig)
+    init: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -237,7 +241,11 @@ def train_dependency(
     total_steps = cfg.epochs * steps_per_epoch
 
     torch.manual_seed(cfg.seed)
-    model = DependencyModel(cfg.model).to(cfg.device)
+    if cfg.init is not None:
+        model = warm_start(cfg.init, DependencyModel).to(cfg.device)
+        cfg = dataclasses.replace(cfg, model=model.config)
+    else:
+        model = DependencyModel(cfg.model).to(cfg.device)
     opt = _make_optimizer(model, cfg)
     state: dict[str, Any] = {
         "config": cfg.to_dict(),

@@ -198,6 +198,7 @@ def run_train_graph(args: argparse.Namespace) -> int:
             device=args.device,
             threads=args.threads,
             patience=args.patience,
+            init=args.init,
         )
         res = train_dependency(train, val, out, cfg, log, extra)
         summary = {
