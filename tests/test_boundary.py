@@ -3,7 +3,8 @@ the runtime guard, each shown catching a deliberate violation.
 
 The contract lives in ``pyproject.toml`` (``[tool.importlinter]``): perception, planning,
 execution, the models and the pipeline may not import ``scl.sim``, ``scl.scenes`` or
-``scl.data``, except through the imports it lists as the leaks still to be removed. The guard
+``scl.data``, with no exceptions; the shared base (``scl.core``, ``scl.objects``, the robot's
+own model ``scl.robot``) imports neither side. The guard
 is the sealed world (:meth:`scl.sim.world.World.seal`): during an episode its truth accessors
 raise unless the world side opens :meth:`~scl.sim.world.World.truth`.
 """
@@ -14,6 +15,7 @@ import os
 import shutil
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,27 +33,55 @@ def _lint_imports(config: Path, source_root: Path) -> subprocess.CompletedProces
     )
 
 
-def test_the_project_keeps_its_import_contract() -> None:
+def test_the_project_keeps_its_import_contracts() -> None:
     result = _lint_imports(ROOT / "pyproject.toml", ROOT / "src")
     assert result.returncode == 0, result.stdout + result.stderr
-    assert "1 kept, 0 broken" in result.stdout
+    assert "2 kept, 0 broken" in result.stdout
 
 
-def test_a_new_import_of_the_world_side_breaks_the_contract(tmp_path) -> None:
-    """A copy of the package whose planner imports the simulator's world: the contract no
-    longer holds, and the report names the import."""
+def test_the_contracts_list_no_exceptions() -> None:
+    """Issue 19's leaks are all removed: no contract ignores an import."""
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]
+    contracts = config["contracts"]
+    assert {c["name"] for c in contracts} == {
+        "the robot side never imports the world side",
+        "the shared base imports neither side",
+    }
+    assert all(not c.get("ignore_imports") for c in contracts)
+
+
+def _leaky_copy(tmp_path: Path, module: str, line: str) -> Path:
+    """A copy of the package with ``line`` appended to ``module`` (a path under ``scl/``)."""
     source = tmp_path / "src"
     shutil.copytree(
         ROOT / "src" / "scl",
         source / "scl",
         ignore=lambda _, names: [n for n in names if n.endswith((".safetensors", ".obj"))],
     )
-    planner = source / "scl" / "planning" / "planner.py"
-    planner.write_text(planner.read_text() + "\nimport scl.sim.world  # a deliberate leak\n")
+    target = source / "scl" / module
+    target.write_text(target.read_text() + f"\n{line}  # a deliberate leak\n")
+    return source
+
+
+def test_a_new_import_of_the_world_side_breaks_the_contract(tmp_path) -> None:
+    """A copy of the package whose planner imports the simulator's world: the contract no
+    longer holds, and the report names the import."""
+    source = _leaky_copy(tmp_path, "planning/planner.py", "import scl.sim.world")
     result = _lint_imports(ROOT / "pyproject.toml", source)  # the contract, on the copy
     assert result.returncode != 0, result.stdout
-    assert "0 kept, 1 broken" in result.stdout
+    assert "1 kept, 1 broken" in result.stdout
+    assert "the robot side never imports the world side BROKEN" in result.stdout
     assert "scl.planning.planner -> scl.sim.world" in result.stdout
+
+
+def test_a_shared_base_that_imports_the_simulator_breaks_both_contracts(tmp_path) -> None:
+    """The robot's model importing the simulated arm would hand the world side to every
+    robot-side module that plans with it: both contracts report it."""
+    source = _leaky_copy(tmp_path, "robot/kinematics.py", "import scl.sim.robot.arm")
+    result = _lint_imports(ROOT / "pyproject.toml", source)
+    assert result.returncode != 0, result.stdout
+    assert "0 kept, 2 broken" in result.stdout
+    assert "scl.robot.kinematics -> scl.sim.robot.arm" in result.stdout
 
 
 def _one_cube_plan():

@@ -5,7 +5,7 @@ from __future__ import annotations
 from scl.core.geometry import Pose
 from scl.execution.order import descent_blockers, place_first
 from scl.execution.planning_scene import PlanningScene
-from scl.sim.robot.ur5e_model import UR5eSpec
+from scl.robot.ur5e_model import UR5eSpec
 
 
 def _at(x: float, y: float, z: float) -> Pose:

@@ -8,8 +8,8 @@ import pytest
 
 from scl.execution.executor import TWO_ARM_BASES, ExecutorConfig, ready_q
 from scl.execution.parking import clearance_m, forward_of, parked_q, reach_m
+from scl.robot.ur5e_model import UR5eSpec
 from scl.sim.robot.arm import UR5eArm
-from scl.sim.robot.ur5e_model import UR5eSpec
 
 # A build area around the origin and a staging area at +y, as the scene generator lays them out.
 WORK_XY = [(x, y) for x in (-0.14, 0.0, 0.14) for y in (-0.1, 0.0, 0.1, 0.26, 0.34, 0.42)]

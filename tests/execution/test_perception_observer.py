@@ -13,10 +13,10 @@ from scl.core.geometry import Pose, quat_multiply, yaw_quat
 from scl.core.observation import BACKGROUND_ID
 from scl.execution.perception_observer import ObserverConfig, PerceptionObserver
 from scl.perception.pipeline import PerceptionModels
+from scl.robot.motion import HOME_Q_RAD
+from scl.robot.ur5e_model import UR5E_SPEC
 from scl.sim.camera import TablePlane, default_rig, render_observation
 from scl.sim.cell import ROBOT_MASK_ID, SimCell
-from scl.sim.robot.arm import HOME_Q_RAD
-from scl.sim.robot.ur5e_model import UR5E_SPEC
 from scl.sim.sensors import SensorPreset, sensor_preset
 from scl.sim.world import TABLE_HALF_SIZE_M, World
 

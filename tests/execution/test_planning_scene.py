@@ -7,7 +7,7 @@ import numpy as np
 
 from scl.core.geometry import Pose
 from scl.execution.planning_scene import Held, PlanningScene
-from scl.sim.robot.ur5e_model import UR5eSpec, dh_frames
+from scl.robot.ur5e_model import UR5eSpec, dh_frames
 
 
 def test_a_lift_ignores_neighbours_beside_and_below_but_not_above() -> None:

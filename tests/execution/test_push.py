@@ -12,8 +12,8 @@ from scl.core.geometry import Pose, quat_from_axis_angle, quat_multiply, yaw_qua
 from scl.execution.legs import LegConfig
 from scl.execution.planning_scene import Margins, PlanningScene
 from scl.execution.push import PushConfig, PushPlan, plan_pushes, rests_on_a_face
+from scl.robot.ur5e_model import ANGLED_SUCTION_TOOL, UR5eSpec
 from scl.sim.robot.arm import UR5eArm
-from scl.sim.robot.ur5e_model import ANGLED_SUCTION_TOOL, UR5eSpec
 
 BASE = Pose.from_arrays([-0.5, 0.0, 0.0], tuple(float(v) for v in yaw_quat(math.pi)))
 NOTCH_UP = tuple(

@@ -8,9 +8,9 @@ from helpers import obj
 from scl.core.geometry import Pose
 from scl.core.scene import SceneSpec
 from scl.execution.rest import RestProbe, RestProbeConfig
+from scl.robot.motion import HOME_Q_RAD
+from scl.robot.ur5e_model import UR5E_SPEC
 from scl.sim.cell import SimCell
-from scl.sim.robot.arm import HOME_Q_RAD
-from scl.sim.robot.ur5e_model import UR5E_SPEC
 from scl.sim.sensors import sensor_preset
 from scl.sim.world import World
 

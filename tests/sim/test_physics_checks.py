@@ -5,7 +5,8 @@ import numpy as np
 from helpers import obj, scene
 from scl.core.geometry import quat_from_axis_angle
 from scl.objects import get_class
-from scl.scenes.placement import fit_plane, rested_pose, rotation_z_to
+from scl.objects.resting import rested_pose
+from scl.scenes.placement import fit_plane, rotation_z_to
 from scl.sim.physics_checks import check_stability, drop, support_graph, topological_levels
 
 LYING_X = quat_from_axis_angle([0, 1, 0], np.pi / 2)  # cuboid lying along x

@@ -11,7 +11,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import pybullet as p
 
 from scl.core.errors import SclError
 from scl.core.geometry import Pose, quat_multiply, yaw_quat
@@ -27,9 +26,9 @@ from scl.execution.regrasp import SearchConfig
 from scl.execution.rest import RestProbeConfig
 from scl.objects.catalog import get_class
 from scl.planning.plan import Plan, PlanFormatError, plan_obstacles, plan_occupied
-from scl.sim.robot.arm import HOME_Q_RAD, MotionConfig, UR5eArm
-from scl.sim.robot.suction import SuctionConfig
-from scl.sim.robot.ur5e_model import ANGLED_SUCTION_TOOL, SuctionToolSpec, UR5eSpec
+from scl.robot.model import UR5eModel
+from scl.robot.motion import HOME_Q_RAD, MotionConfig
+from scl.robot.ur5e_model import ANGLED_SUCTION_TOOL, SuctionToolSpec, UR5eSpec
 
 ONE_ARM_BASES = (Pose((-0.5, 0.0, 0.0), tuple(float(v) for v in yaw_quat(math.pi))),)
 """The release's base position, facing +x (the build area)."""
@@ -45,13 +44,9 @@ TWO_ARM_BASES = (
 def ready_q(base: Pose, spec: UR5eSpec) -> np.ndarray:
     """Start configuration: the cup straight down 0.2 m in front of the base (towards the build
     area), 0.4 m high, elbow up; two facing arms start well apart."""
-    client = p.connect(p.DIRECT)
-    try:
-        arm = UR5eArm(client, base, spec=spec)
-        q = arm.solve_ik(cup_down_pose(base, 0.2, 0.4), HOME_Q_RAD, accept=upright(arm))
-        return np.asarray(HOME_Q_RAD) if q is None else q
-    finally:
-        p.disconnect(physicsClientId=client)
+    arm = UR5eModel(base, spec=spec)
+    q = arm.solve_ik(cup_down_pose(base, 0.2, 0.4), HOME_Q_RAD, accept=upright(arm))
+    return np.asarray(HOME_Q_RAD) if q is None else q
 
 
 class ExecutionError(SclError):
@@ -98,7 +93,6 @@ class ExecutorConfig:
     closed_loop: bool = False
     base_poses: tuple[Pose, ...] | None = None
     tool: SuctionToolSpec = ANGLED_SUCTION_TOOL
-    suction: SuctionConfig = field(default_factory=lambda: SuctionConfig(max_force_n=6.8))
     leg: LegConfig = field(default_factory=LegConfig)
     motion: MotionConfig = field(
         default_factory=lambda: MotionConfig(
@@ -295,33 +289,29 @@ def validate_plan(plan: Plan, config: ExecutorConfig) -> None:
 def _check_reach(plan: Plan, config: ExecutorConfig) -> None:
     """Every place position must be reachable with the cup pointing down by some arm."""
     spec = UR5eSpec(tool=config.tool)
-    client = p.connect(p.DIRECT)
-    try:
-        arms = [UR5eArm(client, base, spec=spec) for base in config.bases()]
-        for s in plan.steps:
-            assert s.shape is not None
-            top = object_top_z(s.shape, s.place_pose)
-            position = [s.place_pose.position[0], s.place_pose.position[1], top]
-            ok = False
-            for arm in arms:
-                for k in range(8):
-                    tool = Pose.from_arrays(
-                        position,
-                        quat_multiply(yaw_quat(k * math.pi / 4), [1.0, 0.0, 0.0, 0.0]),
-                    )
-                    if arm.solve_ik(tool, HOME_Q_RAD) is not None:
-                        ok = True
-                        break
-                if ok:
-                    break
-            if not ok:
-                raise ExecutionError(
-                    f"plan step {s.step}: place pose of object {s.target_object} at "
-                    f"({position[0]:.3f}, {position[1]:.3f}, {position[2]:.3f}) m is out of "
-                    "reach"
+    arms = [UR5eModel(base, spec=spec) for base in config.bases()]
+    for s in plan.steps:
+        assert s.shape is not None
+        top = object_top_z(s.shape, s.place_pose)
+        position = [s.place_pose.position[0], s.place_pose.position[1], top]
+        ok = False
+        for arm in arms:
+            for k in range(8):
+                tool = Pose.from_arrays(
+                    position,
+                    quat_multiply(yaw_quat(k * math.pi / 4), [1.0, 0.0, 0.0, 0.0]),
                 )
-    finally:
-        p.disconnect(physicsClientId=client)
+                if arm.solve_ik(tool, HOME_Q_RAD) is not None:
+                    ok = True
+                    break
+            if ok:
+                break
+        if not ok:
+            raise ExecutionError(
+                f"plan step {s.step}: place pose of object {s.target_object} at "
+                f"({position[0]:.3f}, {position[1]:.3f}, {position[2]:.3f}) m is out of "
+                "reach"
+            )
 
 
 def start_configurations(plan: Plan, config: ExecutorConfig) -> list[np.ndarray]:

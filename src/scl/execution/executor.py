@@ -62,7 +62,7 @@ from scl.execution.config import (
     start_configurations,
     validate_plan,
 )
-from scl.execution.hardware import Cell
+from scl.execution.hardware import Arm, Cell
 from scl.execution.legs import (
     check_trajectory,
 )
@@ -88,11 +88,9 @@ from scl.execution.result import (
 from scl.execution.tasks import GAVE_WAY, HANDED_OVER, Commit, Task, translated
 from scl.execution.two_arms import TwoArmMixin
 from scl.objects.catalog import get_class
+from scl.objects.resting import rested_pose, table_orientations
 from scl.planning.plan import Plan, plan_obstacles, plan_occupied
-from scl.scenes.initial import table_orientations
-from scl.scenes.placement import rested_pose
-from scl.sim.robot.arm import UR5eArm
-from scl.sim.robot.ur5e_model import UR5eSpec
+from scl.robot.ur5e_model import UR5eSpec
 
 __all__ = [
     "GAVE_WAY",
@@ -154,7 +152,7 @@ class Episode(PickPlaceMixin, TwoArmMixin, RecoveryMixin):
     def _setup(self) -> None:
         cfg = self.cfg
         spec = UR5eSpec(tool=cfg.tool)
-        self.arms: list[UR5eArm] = list(self.cell.arms)
+        self.arms: list[Arm] = list(self.cell.arms)
         self.vacuums = list(self.cell.vacuums)
         self.ready_qs: list[np.ndarray] = [arm.joint_positions() for arm in self.arms]
         """Where each arm started (its encoders at set-up): where it goes back to rest."""

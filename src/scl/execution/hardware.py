@@ -36,22 +36,103 @@ what; the cameras give images, not ids. An in-hand pose read from the simulator 
 an ablation (``true_T_tool_object``), and only the executor's ``in_hand_pose="simulator"``
 setting calls it.
 
-The arm type is still the simulator's :class:`~scl.sim.robot.arm.UR5eArm` (its kinematics are
-the robot's own knowledge; moving them out of ``scl.sim`` is listed in ``pyproject.toml`` as
-one of the imports still to remove).
+An arm is typed by :class:`Arm`: the methods the executor really calls. Its kinematics are the
+robot's own model (:mod:`scl.robot`, the shared base): the simulator's driven arm
+(:class:`scl.sim.robot.arm.UR5eArm`) is built on it, and a real cell's arm would wrap the same
+model around RTDE.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import TYPE_CHECKING, Protocol
+from collections.abc import Callable, Iterator, Sequence
+from typing import Protocol
 
 import numpy as np
+from numpy.typing import ArrayLike
 
+from scl.core.geometry import Pose
 from scl.core.observation import CameraView, Observation
+from scl.robot.motion import MotionConfig
+from scl.robot.ur5e_model import UR5eSpec
 
-if TYPE_CHECKING:  # the arm's type only; no code of the world side is imported
-    from scl.sim.robot.arm import UR5eArm
+
+class Arm(Protocol):
+    """One arm as the executor uses it: its model (:class:`scl.robot.model.UR5eModel` has
+    every attribute and method here but the encoders and motors), its encoders and its joint
+    motors. A seed or start configuration left out means the measured joints."""
+
+    base_pose: Pose
+    """``T_world_base`` of DH frame 0 (the cell's calibration of the arm's mount)."""
+    T_world_base: np.ndarray
+    spec: UR5eSpec
+    """The arm and its tool: DH table, joint limits, cup geometry."""
+    motion: MotionConfig
+    """Tolerances and budgets the motions keep."""
+    dt_s: float
+    """The control period trajectories are sampled at (s)."""
+
+    def joint_positions(self) -> np.ndarray:
+        """The encoders: measured joint angles (rad), shape (6,)."""
+        ...
+
+    def joint_velocities(self) -> np.ndarray:
+        """Measured joint speeds (rad/s), shape (6,)."""
+        ...
+
+    def tool_pose(self) -> Pose:
+        """``T_world_tool`` at the measured joints (the cup's contact face)."""
+        ...
+
+    def fk_matrix(self, q_rad: ArrayLike) -> np.ndarray:
+        """``T_world_tool`` (4×4) for joint angles ``q_rad``, from the model."""
+        ...
+
+    def solve_ik(
+        self,
+        target_pose: Pose,
+        seed_q_rad: ArrayLike | None = None,
+        *,
+        max_position_error_m: float = ...,
+        max_orientation_error_rad: float = ...,
+        accept: Callable[[np.ndarray], bool] | None = None,
+    ) -> np.ndarray | None:
+        """The joints nearest the seed putting the tool at ``target_pose`` (or ``None``)."""
+        ...
+
+    def ik_solutions(
+        self,
+        target_pose: Pose,
+        seed_q_rad: ArrayLike,
+        *,
+        accept: Callable[[np.ndarray], bool] | None = None,
+    ) -> Iterator[np.ndarray]:
+        """Every IK branch for ``target_pose``, nearest the seed first."""
+        ...
+
+    def plan_joint_trajectory(
+        self, q_start_rad: ArrayLike, q_target_rad: ArrayLike, max_joint_speed_rad_s: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``(q, qd)`` per control period of a trapezoidal joint-space move."""
+        ...
+
+    def plan_linear_trajectory(
+        self,
+        target_pose: Pose,
+        speed_m_s: float,
+        *,
+        angular_speed_rad_s: float = 1.0,
+        start_q_rad: ArrayLike | None = None,
+    ) -> tuple[np.ndarray, np.ndarray] | str:
+        """``(q, qd)`` per control period of a straight tool line, or why it is infeasible."""
+        ...
+
+    def command_joint_positions(self, q_rad: ArrayLike, qd_rad_s: ArrayLike | None = None) -> None:
+        """The joint motors' targets for the next control period (``servoJ``)."""
+        ...
+
+    def hold(self) -> None:
+        """Hold the measured joints."""
+        ...
 
 
 class SuctionResult(Protocol):
@@ -80,7 +161,7 @@ class Vacuum(Protocol):
 class Cell(Protocol):
     """A work cell's sensors and actuators (see the module docstring)."""
 
-    arms: Sequence[UR5eArm]
+    arms: Sequence[Arm]
     vacuums: Sequence[Vacuum]
 
     @property
@@ -107,4 +188,4 @@ class Cell(Protocol):
     def true_T_tool_object(self, i: int) -> np.ndarray | None: ...
 
 
-__all__ = ["Cell", "SuctionResult", "Vacuum"]
+__all__ = ["Arm", "Cell", "SuctionResult", "Vacuum"]

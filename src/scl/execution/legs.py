@@ -25,11 +25,12 @@ from numpy.typing import NDArray
 
 from scl.core.geometry import Pose
 from scl.execution.grasps import CupSite
+from scl.execution.hardware import Arm
 from scl.execution.motion import Trajectory, joint_trajectory, linear_trajectory
 from scl.execution.planning_scene import Held, Margins, PlanningScene
 from scl.objects.catalog import get_class
-from scl.sim.robot.arm import UR5eArm
-from scl.sim.robot.ur5e_model import dh_frames
+from scl.robot.model import UR5eModel
+from scl.robot.ur5e_model import dh_frames
 
 FloatArray = NDArray[np.float64]
 
@@ -180,7 +181,7 @@ def object_top_z(shape: str, pose: Pose) -> float:
     return float(np.max(pose.transform_points(vertices)[:, 2]))
 
 
-def upright(arm: UR5eArm):
+def upright(arm: Arm | UR5eModel):
     """IK filter: elbow above the shoulder and the wrist well above the table (the closed-form
     IK's nearest-to-seed answer can otherwise be an elbow-down pose under the table)."""
     T_world_base = arm.T_world_base
@@ -204,7 +205,7 @@ joint; more is another IK branch (the line would swing the arm through a singula
 
 
 def _branch_chains(
-    arm: UR5eArm,
+    arm: Arm,
     accept,
     seed_rad: FloatArray,
     stages: tuple[tuple[str, Pose], ...],
@@ -264,7 +265,7 @@ def _check_pick_configs(
 
 
 def grasp_is_clear(
-    arm: UR5eArm,
+    arm: Arm,
     arm_index: int,
     scene: PlanningScene,
     q_seed_rad: FloatArray,
@@ -302,7 +303,7 @@ def release_margins_of(margins: Margins, cfg: LegConfig) -> Margins:
 
 
 def solve_leg(
-    arm: UR5eArm,
+    arm: Arm,
     arm_index: int,
     scene: PlanningScene,
     q_start_rad: FloatArray,
@@ -454,7 +455,7 @@ def check_trajectory(
 
 
 def check_leg_paths(
-    arm: UR5eArm,
+    arm: Arm,
     arm_index: int,
     scene: PlanningScene,
     q_start_rad: FloatArray,

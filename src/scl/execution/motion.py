@@ -4,10 +4,11 @@ A program never steps the simulation itself; the executor's scheduler advances e
 program by one command, then steps the world once (at the contract's 240 Hz). One arm or two
 arms therefore share one physical clock, and an episode's time budget is enforced in one place.
 
-The trajectories come from :class:`~scl.sim.robot.arm.UR5eArm`'s planners (trapezoidal joint
-moves, IK-sampled straight tool lines) and are followed by the arm's joint motors exactly as
-:meth:`UR5eArm.execute_trajectory` does (position targets with velocity feed-forward, torque
-limits, a tracking-error guard and a settle phase), but one step per ``yield``.
+The trajectories come from the arm model's planners (:class:`scl.robot.model.UR5eModel`:
+trapezoidal joint moves, IK-sampled straight tool lines) and are followed by the arm's joint
+motors exactly as the simulator's ``UR5eArm.execute_trajectory`` does (position targets with
+velocity feed-forward, torque limits, a tracking-error guard and a settle phase), but one step
+per ``yield``.
 """
 
 from __future__ import annotations
@@ -20,8 +21,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from scl.core.geometry import Pose
-from scl.sim.robot.arm import UR5eArm
-from scl.sim.robot.kinematics import pose_error
+from scl.execution.hardware import Arm
+from scl.robot.kinematics import pose_error
 
 FloatArray = NDArray[np.float64]
 Program = Generator[None, None, "MotionOutcome"]
@@ -66,14 +67,14 @@ class Trajectory:
 
 
 def joint_trajectory(
-    arm: UR5eArm, q_start_rad: FloatArray, q_goal_rad: FloatArray, speed_rad_s: float
+    arm: Arm, q_start_rad: FloatArray, q_goal_rad: FloatArray, speed_rad_s: float
 ) -> Trajectory:
     q, qd = arm.plan_joint_trajectory(q_start_rad, q_goal_rad, speed_rad_s)
     return Trajectory(q, qd)
 
 
 def linear_trajectory(
-    arm: UR5eArm,
+    arm: Arm,
     q_start_rad: FloatArray,
     goal: Pose,
     speed_m_s: float,
@@ -89,7 +90,7 @@ def linear_trajectory(
 
 
 def follow(
-    arm: UR5eArm,
+    arm: Arm,
     trajectory: Trajectory,
     *,
     stop: Callable[[], bool] | None = None,
@@ -136,7 +137,7 @@ def follow(
     return done(False, "did not settle on the final configuration")
 
 
-def wait(arm: UR5eArm, seconds: float, until: Callable[[], bool] | None = None) -> Program:
+def wait(arm: Arm, seconds: float, until: Callable[[], bool] | None = None) -> Program:
     """Hold the arm still for ``seconds`` (or until ``until()``)."""
     arm.hold()
     steps = 0
@@ -150,6 +151,6 @@ def wait(arm: UR5eArm, seconds: float, until: Callable[[], bool] | None = None) 
     )
 
 
-def tool_error(arm: UR5eArm, q_rad: FloatArray, goal: Pose) -> tuple[float, float]:
+def tool_error(arm: Arm, q_rad: FloatArray, goal: Pose) -> tuple[float, float]:
     """(position m, rotation rad) error of the tool at ``q_rad`` against ``goal``."""
     return pose_error(arm.fk_matrix(q_rad), goal.as_matrix())

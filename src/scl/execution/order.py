@@ -25,9 +25,9 @@ import numpy as np
 
 from scl.core.geometry import Pose
 from scl.execution.grasps import cup_sites
+from scl.execution.hardware import Arm
 from scl.execution.legs import LegConfig, release_margins_of, upright
 from scl.execution.planning_scene import Held, Margins, PlanningScene
-from scl.sim.robot.arm import UR5eArm
 
 RELEASE_PSI_RAD = tuple(k * np.pi / 6 for k in range(12))
 """Cup rotations about the face normal tried at a release (those of the route search)."""
@@ -75,7 +75,7 @@ def _transitive(edges: Mapping[int, Sequence[int]], start: int) -> set[int]:
 
 
 def _release_hits(
-    arm: UR5eArm,
+    arm: Arm,
     arm_index: int,
     scene: PlanningScene,
     shape: str,
@@ -112,7 +112,7 @@ def _release_hits(
 
 def release_blockers(
     scene: PlanningScene,
-    arms: Sequence[UR5eArm],
+    arms: Sequence[Arm],
     shapes: Mapping[int, str],
     goals: Mapping[int, Pose],
     supports: Mapping[int, tuple[int, ...]],

@@ -17,8 +17,9 @@ import pybullet as p
 
 from scl.core.geometry import Pose, quat_multiply, yaw_quat
 from scl.execution.legs import upright
-from scl.sim.robot.arm import HOME_Q_RAD, UR5eArm
-from scl.sim.robot.ur5e_model import UR5eSpec
+from scl.robot.body import ArmBody
+from scl.robot.motion import HOME_Q_RAD
+from scl.robot.ur5e_model import UR5eSpec
 
 PARK_REACHES_M = (0.10, 0.15, 0.20)
 """Horizontal distances of the cup from the base (towards the build area) that are tried."""
@@ -42,7 +43,7 @@ def cup_down_pose(base: Pose, reach_m: float, height_m: float, heading_rad: floa
     return Pose.from_arrays(position, quat_multiply(yaw_quat(yaw), [1.0, 0.0, 0.0, 0.0]))
 
 
-def reach_m(arm: UR5eArm, client_id: int) -> float:
+def reach_m(arm: ArmBody, client_id: int) -> float:
     """How far the arm's links reach past its base towards the build area (m), over the
     corners of every link's bounding box in its present configuration."""
     forward = forward_of(arm.base_pose)
@@ -55,7 +56,7 @@ def reach_m(arm: UR5eArm, client_id: int) -> float:
     return out
 
 
-def clearance_m(arm: UR5eArm, client_id: int, work_xy: np.ndarray) -> float:
+def clearance_m(arm: ArmBody, client_id: int, work_xy: np.ndarray) -> float:
     """The smallest horizontal distance (m) from any point of ``work_xy`` (K, 2) to the
     bounding box of any of the arm's links in its present configuration."""
     out = math.inf
@@ -65,7 +66,7 @@ def clearance_m(arm: UR5eArm, client_id: int, work_xy: np.ndarray) -> float:
     return out
 
 
-def _link_boxes(arm: UR5eArm, client_id: int) -> list[tuple[np.ndarray, np.ndarray]]:
+def _link_boxes(arm: ArmBody, client_id: int) -> list[tuple[np.ndarray, np.ndarray]]:
     links = range(-1, p.getNumJoints(arm.body_id, physicsClientId=client_id))
     return [
         tuple(np.asarray(v) for v in p.getAABB(arm.body_id, k, physicsClientId=client_id))
@@ -79,7 +80,7 @@ def parked_q(base: Pose, spec: UR5eSpec, work_xy) -> np.ndarray:
     work_xy = np.asarray(work_xy, dtype=np.float64).reshape(-1, 2)
     client = p.connect(p.DIRECT)
     try:
-        arm = UR5eArm(client, base, spec=spec)
+        arm = ArmBody(client, base, spec=spec)
         accept = upright(arm)
         best: tuple[float, np.ndarray] | None = None
         for reach in PARK_REACHES_M:

@@ -13,6 +13,7 @@ from collections.abc import Generator
 import numpy as np
 
 from scl.core.geometry import Pose
+from scl.execution.hardware import Arm
 from scl.execution.legs import (
     LegPlan,
     lift_waypoints,
@@ -29,7 +30,6 @@ from scl.execution.motion import (
 from scl.execution.planning_scene import Held
 from scl.execution.tasks import GAVE_WAY, HANDED_OVER, LegOutcome, at_height, translated
 from scl.execution.two_arms import TRANSPORT_FUTURE_EVERY_STEPS
-from scl.sim.robot.arm import UR5eArm
 
 
 class PickPlaceMixin:
@@ -232,7 +232,7 @@ class PickPlaceMixin:
         return LegOutcome(True, True, False, "placed")
 
     def _shorter_approach(
-        self, arm: UR5eArm, tool_grasp: Pose, normal: np.ndarray, speed: float, why: str
+        self, arm: Arm, tool_grasp: Pose, normal: np.ndarray, speed: float, why: str
     ) -> Trajectory | str:
         """The contact approach with less overshoot past the face (the full overshoot can end
         past a wrist singularity, where the straight line is refused); ``why`` when none is

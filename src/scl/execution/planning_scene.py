@@ -18,7 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from scl.core.geometry import Pose
 from scl.objects.assets import urdf_path
-from scl.sim.robot.ur5e_model import (
+from scl.robot.ur5e_model import (
     ARM_JOINT_NAMES,
     SUCTION_BODY_LINK,
     SUCTION_CUP_LINK,

@@ -24,11 +24,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from scl.core.geometry import Pose, quat_from_axis_angle, quat_multiply
+from scl.execution.hardware import Arm
 from scl.execution.legs import LegConfig, object_top_z, upright
 from scl.execution.motion import Trajectory, joint_trajectory, linear_trajectory
 from scl.execution.planning_scene import Margins, PlanningScene
 from scl.objects.catalog import get_class
-from scl.sim.robot.arm import UR5eArm
 
 FloatArray = NDArray[np.float64]
 
@@ -127,7 +127,7 @@ def _push_length(centre: FloatArray, base_xy: FloatArray, u: FloatArray, reach_m
 class _Problem:
     """What every candidate push of one object shares: the arm, the scene, the object."""
 
-    arm: UR5eArm
+    arm: Arm
     arm_index: int
     scene: PlanningScene
     q_start_rad: FloatArray
@@ -156,7 +156,7 @@ class _Problem:
 
 
 def plan_pushes(
-    arm: UR5eArm,
+    arm: Arm,
     arm_index: int,
     scene: PlanningScene,
     q_start_rad: FloatArray,

@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 
 from scl.core.geometry import Pose, quat_from_axis_angle, quat_multiply
 from scl.execution.grasps import CupSite, cup_sites
+from scl.execution.hardware import Arm
 from scl.execution.legs import (
     Heights,
     Leg,
@@ -35,10 +36,8 @@ from scl.execution.legs import (
 )
 from scl.execution.planning_scene import Margins, PlanningScene
 from scl.objects.catalog import get_class
+from scl.objects.resting import rested_pose, table_orientations
 from scl.objects.symmetry import SYMMETRIES
-from scl.scenes.initial import table_orientations
-from scl.scenes.placement import rested_pose
-from scl.sim.robot.arm import UR5eArm
 
 FloatArray = NDArray[np.float64]
 
@@ -110,7 +109,7 @@ class RouteFinder:
 
     def __init__(
         self,
-        arm: UR5eArm,
+        arm: Arm,
         arm_index: int,
         scene: PlanningScene,
         leg_config: LegConfig,

@@ -27,6 +27,7 @@ import numpy as np
 
 from scl.core.scene import ObjectSpec, SceneSpec, as_stored
 from scl.objects.catalog import get_class
+from scl.objects.resting import rested_pose
 from scl.scenes.generator import (
     GenerationError,
     GenerationResult,
@@ -38,7 +39,7 @@ from scl.scenes.generator import (
     certify_in_sim,
     check_ranges,
 )
-from scl.scenes.placement import CollisionWorld, Placement, rested_pose
+from scl.scenes.placement import CollisionWorld, Placement
 from scl.sim.robustness import robust_stability
 from scl.sim.world import World
 

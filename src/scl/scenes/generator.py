@@ -24,12 +24,12 @@ from scl.core.errors import SclError
 from scl.core.geometry import Pose
 from scl.core.scene import ObjectSpec, SceneSpec, as_stored
 from scl.objects.catalog import CATALOG, ObjectClass, RestingOrientation, Role
+from scl.objects.resting import rested_pose
 from scl.scenes.placement import (
     FACE_NORMAL_TOL,
     CollisionWorld,
     Placement,
     fit_plane,
-    rested_pose,
     rotation_z_to,
 )
 from scl.sim.physics_checks import (

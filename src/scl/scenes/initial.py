@@ -16,8 +16,9 @@ import numpy as np
 
 from scl.core.errors import SclError
 from scl.core.scene import ObjectSpec, SceneSpec, as_stored
-from scl.objects.catalog import FLAT_FACE_MIN_AREA_M2, RestingOrientation, get_class
-from scl.scenes.placement import CollisionWorld, Placement, rested_pose
+from scl.objects.catalog import RestingOrientation, get_class
+from scl.objects.resting import rested_pose, table_orientations
+from scl.scenes.placement import CollisionWorld, Placement
 from scl.sim.physics_checks import check_stability
 from scl.sim.world import World
 
@@ -49,13 +50,6 @@ class LayoutConfig:
 
 class LayoutError(SclError, RuntimeError):
     """The objects could not be laid out stably."""
-
-
-def table_orientations(shape: str) -> list[RestingOrientation]:
-    """Resting orientations that stand still on a flat table: a flat face down, not a line
-    (a lying cylinder rolls away at the slightest disturbance)."""
-    cls = get_class(shape)
-    return [r for r in cls.resting if cls.rested(r).bottom_area_m2 >= FLAT_FACE_MIN_AREA_M2]
 
 
 def _target_resting(meta_orientations, k: int, shape: str) -> RestingOrientation | None:

@@ -10,7 +10,7 @@ import numpy as np
 import trimesh
 from numpy.typing import NDArray
 
-from scl.core.geometry import Pose, matrix_to_quat
+from scl.core.geometry import Pose
 from scl.objects.catalog import ObjectClass, RestingOrientation, get_class
 
 FACE_NORMAL_TOL = 1e-3
@@ -50,18 +50,6 @@ def top_face_points(shape: str, resting_name: str, count: int = 100) -> NDArray[
     return pts @ rest.R_rest  # rested → canonical frame (R_restᵀ applied to column vectors)
 
 
-@cache
-def bottom_face_centroid(shape: str, resting_name: str) -> NDArray[np.float64]:
-    """Centroid of the resting face in the rested frame (x, y, −bottom_offset)."""
-    cls = get_class(shape)
-    rest = next(r for r in cls.resting if r.name == resting_name)
-    rested = cls.rested(rest)
-    if len(rested.bottom_face_points):
-        c = rested.bottom_face_points.mean(axis=0)
-        return np.array([c[0], c[1], -rested.bottom_offset_m])
-    return np.array([0.0, 0.0, -rested.bottom_offset_m])
-
-
 def rotation_z_to(normal: NDArray[np.float64]) -> NDArray[np.float64]:
     """Minimal rotation taking +z to the unit vector ``normal``."""
     n = normal / np.linalg.norm(normal)
@@ -74,30 +62,6 @@ def rotation_z_to(normal: NDArray[np.float64]) -> NDArray[np.float64]:
     K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
     angle = np.arctan2(s, c)
     return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * (K @ K)
-
-
-def rot_z(angle_rad: float) -> NDArray[np.float64]:
-    c, s = np.cos(angle_rad), np.sin(angle_rad)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def rested_pose(
-    cls: ObjectClass,
-    resting: RestingOrientation,
-    yaw_rad: float,
-    bottom_center_world: NDArray[np.float64],
-    R_tilt: NDArray[np.float64] | None = None,
-) -> Pose:
-    """Pose that rests ``cls`` in ``resting`` with its resting-face centroid at the given point.
-
-    Orientation: ``R_tilt · Rz(yaw) · R_rest`` (tilt defaults to none, i.e. a horizontal plane).
-    """
-    R_tilt = np.eye(3) if R_tilt is None else R_tilt
-    R_world_rested = R_tilt @ rot_z(yaw_rad)
-    R = R_world_rested @ resting.R_rest
-    centroid_rested = bottom_face_centroid(cls.name, resting.name)
-    position = bottom_center_world - R_world_rested @ centroid_rested
-    return Pose.from_arrays(position, matrix_to_quat(R))
 
 
 def fit_plane(points: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

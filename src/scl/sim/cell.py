@@ -29,11 +29,12 @@ import pybullet as p
 from scl.core.geometry import Pose
 from scl.core.observation import BACKGROUND_ID, CameraView, Observation
 from scl.core.scene import SceneSpec
+from scl.robot.motion import MotionConfig
+from scl.robot.ur5e_model import UR5eSpec
 from scl.sim.camera import TablePlane, render_observation
 from scl.sim.recording import FrameRecorder
-from scl.sim.robot.arm import MotionConfig, UR5eArm
+from scl.sim.robot.arm import UR5eArm
 from scl.sim.robot.suction import SuctionConfig, SuctionGripper
-from scl.sim.robot.ur5e_model import UR5eSpec
 from scl.sim.sensors import Calibration, SensorPreset
 from scl.sim.world import TABLE_HALF_SIZE_M, World, calibrated
 

@@ -27,9 +27,10 @@ from scl.execution.executor import Episode, ExecutorConfig, FaultConfig, start_c
 from scl.execution.observer import Observer
 from scl.execution.result import EpisodeResult, ObjectResult, object_errors
 from scl.planning.plan import Plan
+from scl.robot.ur5e_model import UR5eSpec
 from scl.sim.cell import SimCell
 from scl.sim.recording import FrameRecorder
-from scl.sim.robot.ur5e_model import UR5eSpec
+from scl.sim.robot.suction import SuctionConfig
 from scl.sim.sensors import Appearance, SensorPreset
 from scl.sim.world import World
 
@@ -104,7 +105,7 @@ def cell_for(
         start_configurations(plan, config),
         UR5eSpec(tool=config.tool),
         motion=config.motion,
-        suction=config.suction,
+        suction=SuctionConfig(max_force_n=config.tool.holding_force_n),
         sensors=sensors,
         sensor_seed=sensor_seed,
         recorder=recorder,

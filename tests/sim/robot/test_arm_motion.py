@@ -9,7 +9,8 @@ import pybullet as p
 import pytest
 
 from scl.core.geometry import Pose
-from scl.sim.robot.arm import HOME_Q_RAD, UR5eArm, tool_down_quat, trapezoid_profile
+from scl.robot.motion import HOME_Q_RAD, tool_down_quat, trapezoid_profile
+from scl.sim.robot.arm import UR5eArm
 
 
 class Recorder:

@@ -8,7 +8,8 @@ import pybullet as p
 
 from scl.core.geometry import Pose, quat_from_axis_angle
 from scl.objects.assets import urdf_path
-from scl.sim.robot.arm import HOME_Q_RAD, UR5eArm, tool_down_quat
+from scl.robot.motion import HOME_Q_RAD, tool_down_quat
+from scl.sim.robot.arm import UR5eArm
 from scl.sim.robot.suction import SuctionGripper
 
 HALF = 0.015

@@ -8,15 +8,16 @@ import numpy as np
 import pytest
 
 from scl.core.geometry import Pose, quat_from_axis_angle, quat_multiply
-from scl.sim.robot.arm import HOME_Q_RAD, UR5eArm, tool_down_quat
-from scl.sim.robot.kinematics import (
+from scl.robot.kinematics import (
     ik_candidates,
     ik_solutions,
     nearest_within_limits,
     pose_error,
     solve_ik_analytic,
 )
-from scl.sim.robot.ur5e_model import UR5E_SPEC, UR5eSpec, forward_kinematics
+from scl.robot.motion import HOME_Q_RAD, tool_down_quat
+from scl.robot.ur5e_model import UR5E_SPEC, UR5eSpec, forward_kinematics
+from scl.sim.robot.arm import UR5eArm
 
 
 def test_every_candidate_reproduces_the_pose_and_the_original_is_among_them() -> None:

@@ -10,9 +10,8 @@ import pybullet as p
 import pytest
 
 from scl.core.geometry import Pose, quat_from_axis_angle, quat_multiply, yaw_quat
-from scl.sim.robot.arm import UR5eArm
-from scl.sim.robot.kinematics import pose_error, rotation_error_rad
-from scl.sim.robot.ur5e_model import (
+from scl.robot.kinematics import pose_error, rotation_error_rad
+from scl.robot.ur5e_model import (
     ANGLED_SUCTION_TOOL,
     ARM_JOINT_NAMES,
     UR5E_DH,
@@ -23,6 +22,7 @@ from scl.sim.robot.ur5e_model import (
     urdf_text,
     write_urdf,
 )
+from scl.sim.robot.arm import UR5eArm
 
 
 def test_dh_table_is_the_published_ur5e_table() -> None:

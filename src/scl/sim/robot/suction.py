@@ -29,7 +29,10 @@ from scl.sim.robot.arm import UR5eArm
 
 @dataclass(frozen=True)
 class SuctionConfig:
-    """Physical limits and detection thresholds of the suction gripper."""
+    """Physical limits and detection thresholds of the simulated suction gripper: the world
+    side's model of the vacuum. The robot knows its cup by its geometry and rated holding force
+    (:class:`scl.robot.ur5e_model.SuctionToolSpec`); the episode builds the cell's gripper with
+    that force (:func:`scl.sim.episode.cell_for`)."""
 
     max_force_n: float = 20.0
     """Holding force cap: −60 kPa over a 20 mm cup is 18.8 N (blocks weigh 0.1–0.6 N)."""

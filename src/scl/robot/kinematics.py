@@ -3,7 +3,7 @@
 The UR wrist is not spherical, but its three parallel middle axes (shoulder, elbow, wrist 1)
 still give a closed form with up to 8 solutions: 2 for the base angle (shoulder left/right),
 2 for wrist 2 (wrist up/down), 2 for the elbow (up/down). Derivation, in the DH frames of
-:mod:`scl.sim.robot.ur5e_model` (``p``: flange position, ``z6``: flange z axis, base frame):
+:mod:`scl.robot.ur5e_model` (``p``: flange position, ``z6``: flange z axis, base frame):
 
 * ``p5 = p − d6·z6`` is the wrist-2/wrist-3 axis intersection. It lies ``d4`` off the arm
   plane along the shoulder axis ``z1 = (sin θ1, −cos θ1, 0)``, hence
@@ -25,7 +25,7 @@ from collections.abc import Callable, Iterator
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from scl.sim.robot.ur5e_model import (
+from scl.robot.ur5e_model import (
     UR5E_SPEC,
     FloatArray,
     UR5eSpec,
