@@ -14,6 +14,7 @@ import numpy as np
 
 from scl.core.errors import SclError
 from scl.core.geometry import Pose, quat_multiply, yaw_quat
+from scl.execution.in_hand import InHandLookConfig
 from scl.execution.legs import (
     LegConfig,
     object_top_z,
@@ -47,6 +48,10 @@ def ready_q(base: Pose, spec: UR5eSpec) -> np.ndarray:
     arm = UR5eModel(base, spec=spec)
     q = arm.solve_ik(cup_down_pose(base, 0.2, 0.4), HOME_Q_RAD, accept=upright(arm))
     return np.asarray(HOME_Q_RAD) if q is None else q
+
+
+IN_HAND_POSES = ("estimated", "look", "simulator")
+"""The settings of ``ExecutorConfig.in_hand_pose``."""
 
 
 class ExecutionError(SclError):
@@ -154,9 +159,14 @@ class ExecutorConfig:
     in_hand_pose: str = "estimated"
     """Where the held object sits in the cup, for the release pose: ``"estimated"`` — from the
     object's believed (estimated) pose and the tool's pose at attach, so that an error of the
-    pick estimate reaches the placement as it would on a real robot; ``"simulator"`` — the held
-    body's true pose read from the simulator (before issue 19; kept only to measure what that
-    leak was worth)."""
+    pick estimate reaches the placement as it would on a real robot; ``"look"`` — that
+    estimate refined after the lift by a look at the held block with the cameras
+    (:mod:`scl.execution.in_hand`, settings in ``in_hand_look``), the estimate kept where the
+    fit is not good; ``"simulator"`` — the held body's true pose read from the simulator
+    (before issue 19; kept only to measure what that leak was worth)."""
+    in_hand_look: InHandLookConfig = field(default_factory=InHandLookConfig)
+    """``in_hand_pose="look"``: where the robot looks at the held block and when it trusts
+    the fit."""
     open_loop_settle_s: float = 0.3
     """Open loop: how long the arm waits after putting an object down for a re-grasp before it
     picks it again (it does not look whether it has come to rest)."""
@@ -253,9 +263,9 @@ def validate_plan(plan: Plan, config: ExecutorConfig) -> None:
     """Bad input → :class:`ExecutionError` before any motion: no steps, a step without a class,
     a place under the table or out of every arm's reach, steps out of the plan's own
     dependency order, or an unknown ``in_hand_pose``."""
-    if config.in_hand_pose not in ("estimated", "simulator"):
+    if config.in_hand_pose not in IN_HAND_POSES:
         raise ExecutionError(
-            f"in_hand_pose must be 'estimated' or 'simulator', got {config.in_hand_pose!r}"
+            f"in_hand_pose must be one of {', '.join(IN_HAND_POSES)}, got {config.in_hand_pose!r}"
         )
     if not plan.steps:
         raise ExecutionError("plan has no steps")

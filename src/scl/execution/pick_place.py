@@ -2,8 +2,10 @@
 touches, suction on, lift, transport, lower until the held block touches, release, retreat.
 
 The in-hand pose for the release comes from the block's believed pose and the tool's pose when
-the cup sealed (``in_hand_pose="estimated"``). Part of :class:`~scl.execution.executor.Episode`
-(its state lives there).
+the cup sealed (``in_hand_pose="estimated"``); with ``in_hand_pose="look"`` the arm then brings
+the held block in front of the cameras and refits it (:mod:`scl.execution.in_hand`), keeping
+the estimate when the fit is not good. Part of :class:`~scl.execution.executor.Episode` (its
+state lives there).
 """
 
 from __future__ import annotations
@@ -13,9 +15,12 @@ from collections.abc import Generator
 import numpy as np
 
 from scl.core.geometry import Pose
+from scl.core.rig import default_rig
 from scl.execution.hardware import Arm
+from scl.execution.in_hand import fit_in_hand, look_tool_pose
 from scl.execution.legs import (
     LegPlan,
+    check_trajectory,
     lift_waypoints,
     retreat_pose,
     upright,
@@ -136,6 +141,11 @@ class PickPlaceMixin:
                 )
                 if not out.success or not grip.holding():
                     return dropped("lift", out)
+            if self.cfg.in_hand_pose == "look":
+                out = yield from self._look_in_hand(i, plan, lost)
+                if out is not None:
+                    return dropped("in-hand look", out)
+                T_tool_object = self.holding[i][1]
             release_goal = translated(leg.place_pose, [0.0, 0.0, cfg.release_height_m])
             tool_release = Pose.from_matrix(release_goal.as_matrix() @ np.linalg.inv(T_tool_object))
             q_above = arm.solve_ik(
@@ -230,6 +240,56 @@ class PickPlaceMixin:
         if not out.success:
             self.events.append(f"arm {i}: retreat after placing object {oid}: {out.reason}")
         return LegOutcome(True, True, False, "placed")
+
+    def _look_in_hand(
+        self, i: int, plan: LegPlan, lost
+    ) -> Generator[None, None, MotionOutcome | None]:
+        """``in_hand_pose="look"``: carry the held block to the look's viewing pose, look, and
+        take the refitted in-hand pose when the fit is good (:mod:`scl.execution.in_hand`).
+        Skipped, keeping the estimate, when the viewing pose is out of reach or the way there or
+        on to the place is not clear. Returns the motion that lost the grip (the caller lets go),
+        else ``None``; every look or skip is an event."""
+        arm, grip, look = self.arms[i], self.vacuums[i], self.cfg.in_hand_look
+        oid, T_tool_object = self.holding[i]
+        shape = self.shapes[oid]
+        leg, every = self.cfg.leg, self.cfg.leg.check_every_steps
+
+        def note(text: str) -> None:
+            self.events.append(f"t={self._now_s():.2f}s object {oid}: in-hand look: {text}")
+
+        centre = np.array([*look.rig_center_xy, look.center_height_m])
+        tool_look = look_tool_pose(arm.tool_pose(), T_tool_object, shape, centre)
+        q_look = arm.solve_ik(tool_look, arm.joint_positions(), accept=upright(arm))
+        if q_look is None:
+            note("skipped, the viewing pose is out of reach; the estimate is kept")
+            return None
+        there = joint_trajectory(arm, arm.joint_positions(), q_look, leg.joint_speed_rad_s)
+        on = joint_trajectory(arm, q_look, plan.q_above_place, leg.joint_speed_rad_s)
+        for name, way in (("to the viewing pose", there), ("from it to the place", on)):
+            reason = check_trajectory(self.scene, i, way, every, self.cfg.margins, self._held(i))
+            if reason is not None:
+                note(f"skipped, the way {name} is not clear ({reason}); the estimate is kept")
+                return None
+        out = yield from self._move(i, there, lost)
+        if not out.success or not grip.holding():
+            return out
+        out = yield from wait(arm, look.settle_s, lost)
+        if not grip.holding():
+            return out
+        observation = self.cell.look(default_rig(look.rig_center_xy, resolution=look.resolution_px))
+        fit = fit_in_hand(observation, arm.tool_pose().as_matrix(), T_tool_object, shape, look)
+        moved = (
+            f"{1000 * fit.shift_m:.1f} mm, {np.degrees(fit.turn_rad):.1f}°"
+            if np.isfinite(fit.shift_m)
+            else "no fit"
+        )
+        if fit.used:
+            self.holding[i] = (oid, fit.T_tool_object)
+            self._hold_commit(i)
+            note(f"fit used ({fit.points} points, moved the estimate {moved})")
+        else:
+            note(f"fit not used ({fit.reason}); the estimate is kept")
+        return None
 
     def _shorter_approach(
         self, arm: Arm, tool_grasp: Pose, normal: np.ndarray, speed: float, why: str
