@@ -141,6 +141,17 @@ def summarize(rows: list[dict]) -> dict:
     }
 
 
+def per_scene(rows: list[dict]) -> dict:
+    """Scene → setting → mean position error (mm) over the target blocks the scorer matched:
+    the same plan under each setting, compared scene by scene."""
+    out: dict = {}
+    for r in rows:
+        finite = [e for e in r["position_error"] if math.isfinite(e)]
+        mean = 1000 * float(np.mean(finite)) if finite else None
+        out.setdefault(str(r["index"]), {})[r["setting"]] = mean
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", type=int, default=10)
@@ -200,6 +211,7 @@ def main(argv: list[str] | None = None) -> int:
             for s in args.setting
             if any(r["setting"] == s for r in rows)
         },
+        "per_scene_mean_position_error_mm": per_scene(rows),
     }
     (args.out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     return 0

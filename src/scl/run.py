@@ -359,6 +359,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         perception=perception,
         seed=args.seed,
         sensing=sensing,
+        executor={"in_hand_pose": args.in_hand},
     )
     result = outcome.result
     # the contract's success / completion are over every target object, planned or not
@@ -462,12 +463,13 @@ def evaluate_planner(
     sensors: str = "realistic",
     colors: str = "random",
     out: str | Path | None = None,
+    in_hand: str = "estimated",
 ) -> dict:
     """The paper's metrics (CONTRACT.md §5b, §7) of ``planner`` over ``num_scenes`` generated
     scene pairs of the seed stream ``split`` (``test``: development; ``heldout``: the stream
     reported figures come from): plan (from renders for ``scl``), execute with the simulated
     robot, score. With ``out``, every episode is recorded there as it ends and a rerun resumes
-    (:mod:`scl.evaluation.records`)."""
+    (:mod:`scl.evaluation.records`). ``in_hand``: ``ExecutorConfig.in_hand_pose``."""
 
     from scl.evaluation.records import EpisodeRecords
     from scl.pipeline import MethodModels
@@ -490,6 +492,8 @@ def evaluate_planner(
         "wall_budget_s": wall_budget_s,
         "weights": str(weights) if weights is not None else None,
     }
+    if in_hand != "estimated":  # absent: estimated (folders written before the option resume)
+        settings["in_hand_pose"] = in_hand
     records = EpisodeRecords(out, settings) if out is not None else None
     done = records.done() if records is not None else {}
     todo = [i for i in range(num_scenes) if i not in done]
@@ -509,7 +513,13 @@ def evaluate_planner(
         with StructureGenerator(GeneratorConfig(objects=objects, levels=levels)) as gen:
             for i in todo:
                 episode = EpisodeSpec(planner, seed, split, i, sensors, colors, robots, closed_loop)
-                row = evaluate_episode(gen, episode, models, wall_budget_s=wall_budget_s)
+                row = evaluate_episode(
+                    gen,
+                    episode,
+                    models,
+                    wall_budget_s=wall_budget_s,
+                    executor={"in_hand_pose": in_hand},
+                )
                 done[i] = row
                 if records is not None:
                     records.append(row)
@@ -585,6 +595,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         sensors=args.sensors,
         colors=args.colors,
         out=args.out,
+        in_hand=args.in_hand,
     )
     if args.json:
         print(json.dumps(summary, indent=1, allow_nan=False))
@@ -607,6 +618,20 @@ def _number(value: float | None, spec: str) -> str:
 
 def _mm(value_m: float | None) -> str:
     return "n/a" if value_m is None else f"{1000 * value_m:.2f} mm"
+
+
+def add_in_hand_argument(parser: argparse.ArgumentParser) -> None:
+    """``--in-hand``: where the held block sits in the cup (``ExecutorConfig.in_hand_pose``;
+    the choices are ``scl.execution.config.IN_HAND_POSES``, not imported: it would load the
+    executor to print a help text)."""
+    parser.add_argument(
+        "--in-hand",
+        choices=("estimated", "look", "simulator"),
+        default="estimated",
+        help="the held block's pose in the cup: estimated from the pick (the default), look "
+        "(refined by a look with the cameras after the lift) or simulator (read from the "
+        "simulator: an ablation)",
+    )
 
 
 def add_sensing_arguments(parser: argparse.ArgumentParser) -> None:
@@ -654,6 +679,7 @@ def add_run_parsers(sub) -> None:
                 action="store_true",
                 help="re-observe with the cameras after every place and correct",
             )
+            add_in_hand_argument(p)
         p.set_defaults(func=cmd_plan if name == "plan" else cmd_run, outputs={"out": Output()})
 
     e = sub.add_parser("evaluate", help="the paper's metrics of a planner over generated scenes")
@@ -670,6 +696,7 @@ def add_run_parsers(sub) -> None:
     )
     e.add_argument("--robots", type=int, choices=(1, 2), default=1)
     e.add_argument("--closed-loop", action="store_true", help="re-observe with the cameras")
+    add_in_hand_argument(e)
     e.add_argument("--weights", help="folder with the weights (default: shipped)")
     add_sensing_arguments(e)
     e.add_argument(

@@ -3,7 +3,7 @@
 A belief 3 mm off puts the estimated in-hand pose 3 mm off, and the estimate places the block
 3 mm off its goal (``test_executor``); the look sees where the block really hangs in the cup
 and places it close to its goal. The fit is only used when it is good: with the block out of
-the cameras' view the estimate is kept, and the episode says why.
+the cameras' view the estimate is kept, and the fit says why.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from scl.core.geometry import Pose
+from scl.core.rig import default_rig
 from scl.execution.config import ExecutionError, ExecutorConfig
 from scl.execution.gt_plan import ground_truth_plan
 from scl.execution.in_hand import InHandLookConfig, fit_in_hand, look_tool_pose
@@ -31,20 +32,11 @@ def _off_plan(stack_pair, dx_m: float):
 
 
 def test_the_look_finds_where_the_block_hangs_in_the_cup(stack_pair) -> None:
-    plan, first, target = _off_plan(stack_pair, 0.003)
-    _, initial = stack_pair
-    looked = execute_plan(plan, initial, target, ExecutorConfig(in_hand_pose="look"))
-    assert looked.success, looked.events
-    notes = [e for e in looked.events if "in-hand look" in e]
-    assert len(notes) == 2 and all("fit used" in e for e in notes), notes
-    bottom = next(o for o in looked.objects if o.initial_object == first.initial_object)
-    assert bottom.position_error < 0.0015  # the estimate alone: 3 mm (test_executor)
-
-
-def test_the_fit_against_the_true_in_hand_pose(stack_pair) -> None:
     """At the viewing pose, the refit in-hand pose is within a millimetre of the held body's
-    true one (read on the world side, for the check only), the 3 mm estimate is not."""
-    plan, first, _ = _off_plan(stack_pair, 0.003)
+    true one (read on the world side, for the check only), the 3 mm estimate is not; the
+    block is placed within 1.5 mm of its goal (the estimate alone: 3 mm, ``test_executor``),
+    and both looks are in the episode's log."""
+    plan, first, target = _off_plan(stack_pair, 0.003)
     _, initial = stack_pair
     episode = sim_episode(plan, initial, ExecutorConfig(in_hand_pose="look"))
     seen: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
@@ -58,16 +50,21 @@ def test_the_fit_against_the_true_in_hand_pose(stack_pair) -> None:
 
     episode._look_in_hand = look_and_compare
     episode._setup()
-    result = run_set_up(episode)
+    result = run_set_up(episode, target)
     assert result.success, result.events
+    notes = [e for e in result.events if "in-hand look" in e]
+    assert len(notes) == 2 and all("fit used" in e for e in notes), notes
+    bottom = next(o for o in result.objects if o.initial_object == first.initial_object)
+    assert bottom.position_error < 0.0015
     T_estimate, T_look, T_true = seen[0]
     assert np.linalg.norm(T_estimate[:3, 3] - T_true[:3, 3]) == pytest.approx(0.003, abs=5e-4)
     assert np.linalg.norm(T_look[:3, 3] - T_true[:3, 3]) < 0.001
 
 
 def test_a_look_that_sees_nothing_keeps_the_estimate(stack_pair) -> None:
-    """The rig aimed at an empty corner of the table, far from where the block is held: no
-    points, the estimate is kept, and the episode log says so."""
+    """A look whose rig does not see where the block is believed to hang (the cup empty, at
+    the start pose; the rig over a corner of the table): no points, the estimate is kept and
+    the fit says why. The viewing pose puts the block's centre where it was asked to."""
     _, initial = stack_pair
     target, _ = stack_pair
     plan = ground_truth_plan(target, initial)
@@ -83,8 +80,6 @@ def test_a_look_that_sees_nothing_keeps_the_estimate(stack_pair) -> None:
             centre, abs=1e-9
         )
         far = InHandLookConfig(rig_center_xy=(0.3, 0.3))
-        from scl.core.rig import default_rig
-
         obs = episode.cell.look(default_rig(far.rig_center_xy, resolution=128))
         fit = fit_in_hand(obs, arm.tool_pose().as_matrix(), T_tool_object, "cube", far)
         assert not fit.used and "points of the held block seen" in fit.reason
@@ -99,3 +94,17 @@ def test_an_unknown_in_hand_setting_is_refused(stack_pair) -> None:
     plan = ground_truth_plan(target, initial)
     with pytest.raises(ExecutionError, match="estimated, look, simulator"):
         execute_plan(plan, initial, target, ExecutorConfig(in_hand_pose="camera"))
+
+
+def test_the_command_lines_offer_every_in_hand_setting() -> None:
+    from scl.cli import build_parser
+    from scl.execution.config import IN_HAND_POSES
+
+    parser = build_parser()
+    for command in (["run", "--target", "t", "--out", "o"], ["evaluate", "--num-scenes", "1"]):
+        args = parser.parse_args([*command, "--seed", "0", "--in-hand", "look"])
+        assert args.in_hand == "look"
+    sub = next(a for a in parser._actions if a.dest == "command")
+    for name in ("run", "evaluate"):
+        option = next(a for a in sub.choices[name]._actions if a.dest == "in_hand")
+        assert tuple(option.choices) == IN_HAND_POSES
