@@ -1,8 +1,8 @@
 """Estimated in-hand pose against the in-hand look (issue 19): position error of the placed blocks.
 
-Every scene is perceived and planned once (the whole method: realistic sensors, random colours,
-the shipped models), and the same plan is executed in open loop three times, with
-``ExecutorConfig.in_hand_pose``
+Every scene is perceived and planned once (the whole method: realistic sensors unless
+``--sensors ideal``, random colours, the shipped models), and the same plan is executed in open
+loop with every setting of ``ExecutorConfig.in_hand_pose``
 
 * ``estimated``  — the held block's pose in the cup from its estimated pick pose and the tool's
   pose at attach (the default);
@@ -65,7 +65,7 @@ def run_scene(index: int, args, gen, models) -> list[dict]:
     seed, split = args.seed, args.split
     target = gen.generate(scene_seed(seed, split, index)).scene
     initial = generate_initial_layout(target, scene_seed(seed, split, index, "layout"))
-    sensing = Sensing("realistic", "random", scene_seed(seed, split, index, "sensing"))
+    sensing = Sensing(args.sensors, "random", scene_seed(seed, split, index, "sensing"))
     obs_t = render_scene(target, scene_seed(seed, split, index, "noise-target"), sensing)
     obs_i = render_scene(initial, scene_seed(seed, split, index, "noise-initial"), sensing)
     plan = plan_from_observations(obs_t, obs_i, models).plan
@@ -158,6 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=7)
     parser.add_argument("--split", choices=("test", "heldout"), default="test")
     parser.add_argument("--setting", choices=SETTINGS, action="append")
+    parser.add_argument("--sensors", choices=("realistic", "ideal"), default="realistic")
     parser.add_argument("--weights", help="folder with the weights (default: shipped)")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(argv)
@@ -202,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
         "scenes": sorted({r["index"] for r in rows}),
         "objects": [8, 10],
         "levels": [3, 3],
-        "sensors": "realistic",
+        "sensors": args.sensors,
         "colors": "random",
         "loop": "open",
         "development_figures": args.split == "test",
