@@ -152,6 +152,36 @@ def per_scene(rows: list[dict]) -> dict:
     return out
 
 
+def paired(rows: list[dict], setting: str, reference: str = "estimated") -> dict | None:
+    """Block by block against ``reference``: the change of the position error (mm) of every
+    target block in place under both settings (the same plan, the same block)."""
+    by = {(r["index"], r["setting"]): r for r in rows}
+    diffs = []
+    for (index, name), row in by.items():
+        base = by.get((index, reference))
+        if name != setting or base is None:
+            continue
+        for e, ok, e0, ok0 in zip(
+            row["position_error"],
+            row["in_place"],
+            base["position_error"],
+            base["in_place"],
+            strict=True,
+        ):
+            if ok and ok0:
+                diffs.append(1000 * (e - e0))
+    if not diffs:
+        return None
+    d = np.asarray(diffs)
+    return {
+        "blocks": len(d),
+        "mean_change_mm": float(d.mean()),
+        "median_change_mm": float(np.median(d)),
+        "better": int(np.count_nonzero(d < 0)),
+        "worse": int(np.count_nonzero(d > 0)),
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", type=int, default=10)
@@ -213,6 +243,9 @@ def main(argv: list[str] | None = None) -> int:
             if any(r["setting"] == s for r in rows)
         },
         "per_scene_mean_position_error_mm": per_scene(rows),
+        "paired_in_place_against_estimated": {
+            s: paired(rows, s) for s in args.setting if s != "estimated"
+        },
     }
     (args.out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     return 0
