@@ -2,8 +2,8 @@
 
 Usage:
     scl generate --num-scenes 100 --seed 0 --out data/train [--objects 8-10] [--levels 3-3]
-                 [--workers 2] [--split train|val|test] [--no-initial] [--no-observations]
-                 [--family algorithm1|compact|mixed]
+                 [--workers 2] [--backend local|ray] [--address A] [--split train|val|test]
+                 [--no-initial] [--no-observations] [--family algorithm1|compact|mixed]
     scl train segmenter|classifier --data DIR [--data DIR2] [--val DIR] --out FILE.safetensors
     scl train dependency|mlp-baseline --data DIR [--val DIR] --out FILE.safetensors
                  [--config paper|light] [--residual] [--features perceived|gt] [--device cpu]
@@ -15,7 +15,8 @@ Usage:
     scl run --target T.json [--initial I.json] [--planner scl|oracle] [--robots 1|2]
             [--closed-loop] --out result.json
     scl evaluate --planner scl|oracle --num-scenes N [--objects 8-10] [--levels 3-3] --seed S
-                 [--robots 1|2] [--closed-loop] [--json] [--out DIR (episodes; resumable)]
+                 [--robots 1|2] [--closed-loop] [--workers K] [--backend local|ray]
+                 [--address A] [--json] [--out DIR (episodes; resumable)]
     scl demo [--out scl-demo] [--seed 0] [--open-loop] [--objects A-B] [--levels A-B]
              [--robots 1|2] [--family algorithm1|compact|mixed] [--planner scl|oracle]
              [--quiet] [--no-animation]
@@ -81,13 +82,19 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         family=args.family,
     )
     summary = generate_dataset(
-        Path(args.out), settings, workers=args.workers, progress=not args.quiet
+        Path(args.out),
+        settings,
+        workers=args.workers,
+        progress=not args.quiet,
+        backend=args.backend,
+        address=args.address,
     )
     print(
         f"{summary.out}: {summary.generated} generated, {summary.skipped_complete} already "
         f"complete, {summary.attempts} attempts ({sum(summary.rejections.values())} rejected: "
         f"{summary.rejections}), {summary.wall_s:.1f} s, {summary.scenes_per_s:.2f} scenes/s "
         f"with {summary.workers} worker(s)"
+        + (f" on Ray ({summary.startup_s:.1f} s of it starting)" if args.backend == "ray" else "")
     )
     return 0
 
@@ -168,6 +175,9 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--out", required=True, help="dataset folder (created; resumable)")
     add_range_arguments(gen)
     gen.add_argument("--workers", type=positive_int, default=1, help="worker processes")
+    from scl.distributed.backends import add_backend_arguments
+
+    add_backend_arguments(gen)
     gen.add_argument(
         "--split",
         choices=("train", "val", "test", "heldout"),
@@ -264,6 +274,12 @@ def check_before_work(args: argparse.Namespace) -> None:
                 check_family(args.family, args.objects, args.levels)
             except ValueError as exc:
                 raise OutputError(f"--family {args.family}: {exc}") from None
+    if hasattr(args, "backend"):
+        from scl.distributed.backends import backend_problem
+
+        problem = backend_problem(args.backend, args.address)
+        if problem is not None:
+            raise OutputError(problem)
     check_outputs(args)
 
 

@@ -1,21 +1,21 @@
 """Parallel, resumable dataset generation (``scl generate``).
 
-The parent process owns the manifest and the progress bar; each worker process owns one
-generator of the dataset's family (:func:`scl.scenes.compact.make_generator`: Algorithm 1, the
-compact family or their mix; one PyBullet client) and writes its indices itself, atomically. A
-killed run is resumed by running the same command again: complete indices are verified and skipped,
-partial files are discarded and redone, and because every index has its own seed the result is
-the same as an uninterrupted run.
+The driver owns the manifest and the progress bar; the indices to make are cut into shards and
+run by :mod:`scl.distributed.backends` (``--backend local``: worker processes on this machine;
+``ray``: Ray actors, here or on a cluster). Each worker owns one generator of the dataset's
+family (:class:`GenerationTask`) and writes its indices itself, atomically; the driver gets back
+each index's small statistics and keeps only running totals. A killed worker's shard is run
+again; a killed run is resumed by running the same command again: complete indices are verified
+and skipped, partial files are discarded and redone, and because every index has its own seed
+the result is the same as an uninterrupted run, whatever the backend and the worker count.
 """
 
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
-import os
 import time
 from collections import Counter
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -25,7 +25,6 @@ import numpy as np
 import scl
 from scl.core.errors import DatasetError
 from scl.core.outputs import write_text_atomic
-from scl.core.parallel import worker_count
 from scl.data.seeds import scene_seed
 from scl.data.storage import DATASET_FORMAT, DatasetPaths, SceneRecord, is_complete, write_record
 from scl.scenes.compact import FAMILIES, SceneGenerator, check_family, make_generator
@@ -115,15 +114,33 @@ def _prepare_folder(out: Path, settings: DatasetSettings) -> DatasetPaths:
 
 
 # -- worker side ----------------------------------------------------------------------------
-_THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-_WORKER: dict[str, Any] = {}
+@dataclass(frozen=True)
+class GenerationTask:
+    """The shards of a dataset (:mod:`scl.distributed.backends`): each worker keeps one
+    generator of the dataset's family (:func:`scl.scenes.compact.make_generator`; one PyBullet
+    client) for its lifetime and writes its indices itself, atomically; the driver gets back
+    only each index's small statistics."""
 
+    settings: DatasetSettings
+    out: str
 
-def _worker_init(settings: DatasetSettings, out: str) -> None:
-    # One generator (one PyBullet client) per worker process, kept for its lifetime.
-    _WORKER["settings"] = settings
-    _WORKER["paths"] = DatasetPaths(Path(out))
-    _WORKER["generator"] = make_generator(settings.family, settings.objects, settings.levels)
+    def setup(self) -> tuple[SceneGenerator, DatasetPaths]:
+        s = self.settings
+        return make_generator(s.family, s.objects, s.levels), DatasetPaths(Path(self.out))
+
+    def run(
+        self, state: tuple[SceneGenerator, DatasetPaths], items: tuple[int, ...]
+    ) -> list[tuple[int, dict[str, Any]]]:
+        generator, paths = state
+        done = []
+        for index in items:
+            record = produce_record(generator, self.settings, index)
+            write_record(paths, record)
+            done.append((index, record.stats))
+        return done
+
+    def close(self, state: tuple[SceneGenerator, DatasetPaths]) -> None:
+        state[0].close()
 
 
 def produce_record(generator: SceneGenerator, settings: DatasetSettings, index: int) -> SceneRecord:
@@ -168,12 +185,6 @@ def produce_record(generator: SceneGenerator, settings: DatasetSettings, index: 
     return SceneRecord(index, target, initial, target_obs, initial_obs, stats)
 
 
-def _worker_run(index: int) -> tuple[int, dict[str, Any]]:
-    record = produce_record(_WORKER["generator"], _WORKER["settings"], index)
-    write_record(_WORKER["paths"], record)
-    return index, record.stats
-
-
 # -- parent side ----------------------------------------------------------------------------
 @dataclass(frozen=True)
 class GenerationSummary:
@@ -187,6 +198,9 @@ class GenerationSummary:
     rejections: dict[str, int]
     wall_s: float
     workers: int
+    startup_s: float = 0.0
+    """Of ``wall_s``: starting the workers and their generators (Ray: the instance too)."""
+    backend: str = "local"
 
     @property
     def scenes_per_s(self) -> float:
@@ -204,68 +218,72 @@ def _write_manifest(paths: DatasetPaths, settings: DatasetSettings, counts: dict
     write_text_atomic(paths.manifest, json.dumps(doc, indent=1, sort_keys=True) + "\n")
 
 
-def _iterate(
-    todo: list[int], settings: DatasetSettings, out: Path, workers: int
-) -> Iterator[tuple[int, dict[str, Any]]]:
-    if workers == 1:
-        _worker_init(settings, str(out))
-        try:
-            for index in todo:
-                yield _worker_run(index)
-        finally:
-            _WORKER["generator"].close()
-            _WORKER.clear()
-        return
-    ctx = mp.get_context("spawn")
-    # One thread per worker: the workers already use every core, and BLAS thread pools in each
-    # of them would only fight over the same cores. The variables must be set before the
-    # children import numpy, i.e. in the environment they inherit.
-    saved = {k: os.environ.get(k) for k in _THREAD_VARIABLES}
-    os.environ.update(dict.fromkeys(_THREAD_VARIABLES, "1"))
-    try:
-        pool = ctx.Pool(workers, initializer=_worker_init, initargs=(settings, str(out)))
-    finally:
-        for key, value in saved.items():
-            if value is None:
-                os.environ.pop(key, None)
-            else:
-                os.environ[key] = value
-    with pool:
-        yield from pool.imap_unordered(_worker_run, todo, chunksize=1)
-
-
 def generate_dataset(
     out: Path,
     settings: DatasetSettings,
     workers: int = 1,
     progress: bool = True,
     indices: Iterable[int] | None = None,
+    *,
+    backend: str = "local",
+    address: str | None = None,
+    shard_size: int = 1,
+    max_attempts: int = 3,
 ) -> GenerationSummary:
-    """Generate (or resume) a dataset in ``out``; see the module docstring."""
+    """Generate (or resume) a dataset in ``out``; see the module docstring. The indices are cut
+    into shards of ``shard_size`` and run on ``backend`` (:mod:`scl.distributed.backends`:
+    ``local`` processes or ``ray``, on a local instance or the cluster at ``address``; workers
+    must see ``out``, i.e. a shared file system on a cluster). A shard that fails or whose
+    worker dies is run again, up to ``max_attempts`` times; one that still fails stops nothing
+    else, and the run ends with a :class:`DatasetError` naming it (rerun to retry)."""
+    from scl.distributed.backends import (
+        BackendSpec,
+        FaultHook,
+        backend_problem,
+        make_shards,
+        open_runner,
+    )
+
     _validate(settings, workers)
+    problem = backend_problem(backend, address)
+    if problem is not None:
+        raise DatasetError(problem)
     out = Path(out)
     paths = _prepare_folder(out, settings)
-    wanted = list(range(settings.num_scenes)) if indices is None else list(indices)
-    todo = [i for i in wanted if not is_complete(paths, i)]
-    skipped = len(wanted) - len(todo)
-    workers = worker_count(workers, len(todo), quiet=not progress)
+    wanted = sorted(set(range(settings.num_scenes) if indices is None else indices))
+    shards = make_shards([i for i in wanted if not is_complete(paths, i)], shard_size)
+    todo = sum(len(s.items) for s in shards)
+    skipped = len(wanted) - todo
+    spec = BackendSpec(backend, workers, address, max_attempts, FaultHook.from_environment())
     _write_manifest(paths, settings, {"complete": skipped, "state": "running"})
     rejections: Counter[str] = Counter()
     attempts = 0
-    start = time.perf_counter()
+    failed: list[tuple[int, str]] = []
     bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(wanted), initial=skipped, unit="scene", desc="generate")
     done = 0
+    start = time.perf_counter()
+    startup_s = 0.0
+    used = 1
     try:
-        for _, stats in _iterate(todo, settings, out, workers):
-            done += 1
-            attempts += stats["attempts"]
-            rejections.update(stats["rejections"])
-            if bar is not None:
-                bar.update(1)
+        if shards:
+            runner = open_runner(spec, GenerationTask(settings, str(out)), len(shards),
+                                 quiet=not progress)  # fmt: skip
+            with runner:
+                used, startup_s = runner.workers, runner.startup_s
+                if progress:
+                    from tqdm import tqdm
+
+                    bar = tqdm(total=len(wanted), initial=skipped, unit="scene", desc="generate")
+                for outcome in runner.run(shards):
+                    if not outcome.ok:
+                        failed += [(i, str(outcome.error)) for i in outcome.shard.items]
+                        continue
+                    for _, stats in outcome.result:
+                        done += 1
+                        attempts += stats["attempts"]
+                        rejections.update(stats["rejections"])
+                    if bar is not None:
+                        bar.update(len(outcome.result))
     except BaseException as exc:  # the manifest must not say "running" after a crash or ^C
         state = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"
         counts = {"complete": _complete(paths, settings.num_scenes), "state": state}
@@ -282,9 +300,17 @@ def generate_dataset(
     counts.update(
         complete=complete, state="complete" if complete == settings.num_scenes else "partial"
     )
+    if failed:
+        counts.update(state="failed", error=failed[0][1], failed_indices=[i for i, _ in failed])
     _write_manifest(paths, settings, counts)
+    if failed:
+        first, error = failed[0]
+        raise DatasetError(
+            f"{len(failed)} scene(s) failed after {max_attempts} attempt(s) (first: index "
+            f"{first}: {error}); the others are saved: rerun the same command to retry them"
+        )
     return GenerationSummary(
-        out, len(wanted), skipped, done, attempts, dict(rejections), wall, workers
+        out, len(wanted), skipped, done, attempts, dict(rejections), wall, used, startup_s, backend
     )
 
 
