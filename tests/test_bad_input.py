@@ -18,6 +18,7 @@ import pytest
 from helpers import obj, scene, without_progress
 from scl.cli import main
 from scl.core.capture import write_capture
+from scl.core.errors import DatasetError
 from scl.core.scene import write_scene
 from scl.scenes.generator import GeneratorConfig, StructureGenerator
 from scl.scenes.initial import generate_initial_layout
@@ -141,10 +142,12 @@ def test_a_crash_during_generation_leaves_a_manifest_that_says_so(empty_dir, mon
 
     monkeypatch.setattr(generate_module, "produce_record", broken)
     settings = generate_module.DatasetSettings(num_scenes=2, seed=0, observations=False)
-    with pytest.raises(RuntimeError):
+    # every scene is tried 3 times, then the run ends with one line naming the first failure
+    with pytest.raises(DatasetError, match=r"2 scene\(s\) failed after 3 attempt\(s\)"):
         generate_module.generate_dataset(empty_dir / "g", settings, progress=False)
     counts = json.loads((empty_dir / "g" / "manifest.json").read_text())["counts"]
     assert counts["state"] == "failed" and counts["error"] == "RuntimeError: renderer lost"
+    assert counts["failed_indices"] == [0, 1]
 
 
 # -- 3. --out checked first -----------------------------------------------------------------

@@ -462,19 +462,40 @@ def evaluate_planner(
     sensors: str = "realistic",
     colors: str = "random",
     out: str | Path | None = None,
+    workers: int = 1,
+    backend: str = "local",
+    address: str | None = None,
+    max_attempts: int = 3,
 ) -> dict:
     """The paper's metrics (CONTRACT.md §5b, §7) of ``planner`` over ``num_scenes`` generated
     scene pairs of the seed stream ``split`` (``test``: development; ``heldout``: the stream
     reported figures come from): plan (from renders for ``scl``), execute with the simulated
     robot, score. With ``out``, every episode is recorded there as it ends and a rerun resumes
-    (:mod:`scl.evaluation.records`)."""
+    (:mod:`scl.evaluation.records`; without it, in a temporary folder).
 
+    Episodes run on ``workers`` workers of ``backend`` (:mod:`scl.distributed.backends`:
+    ``local`` processes or ``ray``, a local instance or the cluster at ``address``), each with
+    the models loaded once (:class:`scl.evaluation.episodes.EpisodeTask`). The rows do not
+    depend on the backend, the worker count or the order episodes end in (apart from their
+    wall-clock fields), and the summary is computed over them in index order. An episode that
+    raises, or whose worker dies, runs again (``max_attempts`` in all); one that still fails
+    ends the evaluation with an error naming it, after the others are recorded."""
+    import tempfile
+
+    from scl.distributed.backends import (
+        BackendSpec,
+        FaultHook,
+        backend_problem,
+        make_shards,
+    )
+    from scl.evaluation.episodes import EpisodeTask
     from scl.evaluation.records import EpisodeRecords
-    from scl.pipeline import MethodModels
-    from scl.scenes.generator import GeneratorConfig, StructureGenerator
 
     if planner not in PLANNERS:
         raise RunInputError(f"unknown planner {planner!r} (available: {', '.join(PLANNERS)})")
+    problem = backend_problem(backend, address)
+    if problem is not None:
+        raise RunInputError(problem)
     settings = {
         "format": "scl.evaluation/1",
         "planner": planner,
@@ -490,38 +511,73 @@ def evaluate_planner(
         "wall_budget_s": wall_budget_s,
         "weights": str(weights) if weights is not None else None,
     }
-    records = EpisodeRecords(out, settings) if out is not None else None
-    done = records.done() if records is not None else {}
-    todo = [i for i in range(num_scenes) if i not in done]
-    models = MethodModels.load(weights) if todo and (planner == "scl" or closed_loop) else None
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(
-            total=num_scenes,
-            initial=num_scenes - len(todo),
-            unit="scene",
-            desc=f"evaluate {planner}",
-            file=sys.stderr,
-        )
+    scratch = tempfile.TemporaryDirectory(prefix="scl-evaluate-") if out is None else None
     try:
-        with StructureGenerator(GeneratorConfig(objects=objects, levels=levels)) as gen:
-            for i in todo:
-                episode = EpisodeSpec(planner, seed, split, i, sensors, colors, robots, closed_loop)
-                row = evaluate_episode(gen, episode, models, wall_budget_s=wall_budget_s)
-                done[i] = row
-                if records is not None:
+        records = EpisodeRecords(out if scratch is None else scratch.name, settings)
+        recorded = records.indices()
+        shards = make_shards([i for i in range(num_scenes) if i not in recorded])
+        task = EpisodeTask(
+            planner,
+            seed,
+            split,
+            tuple(objects),
+            tuple(levels),
+            sensors,
+            colors,
+            robots,
+            closed_loop,
+            str(weights) if weights is not None else None,
+            wall_budget_s,
+        )
+        spec = BackendSpec(backend, workers, address, max_attempts, FaultHook.from_environment())
+        failed: list[tuple[int, str]] = []
+        if shards:
+            _run_episodes(records, task, spec, shards, num_scenes, progress, failed)
+        if failed:
+            first, error = failed[0]
+            raise RunInputError(
+                f"{len(failed)} episode(s) failed after {max_attempts} attempt(s) (first: "
+                f"episode {first}: {error}); the others are recorded"
+                + (": rerun the same command to retry them" if out is not None else "")
+            )
+        summary = {**settings, **summarize_episodes(records.rows(num_scenes))}
+        if scratch is None:
+            records.write_summary(summary)
+        return summary
+    finally:
+        if scratch is not None:
+            scratch.cleanup()
+
+
+def _run_episodes(records, task, spec, shards, num_scenes, progress, failed) -> None:
+    """Run ``shards`` of episodes on ``spec``'s backend, appending each row as it arrives."""
+    from scl.distributed.backends import open_runner
+
+    with open_runner(spec, task, len(shards), quiet=not progress) as runner:
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(
+                total=num_scenes,
+                initial=num_scenes - sum(len(s.items) for s in shards),
+                unit="scene",
+                desc=f"evaluate {task.planner}"
+                + (f" ({runner.workers} workers)" if runner.workers > 1 else ""),
+                file=sys.stderr,
+            )
+        try:
+            for outcome in runner.run(shards):
+                if not outcome.ok:
+                    failed += [(i, str(outcome.error)) for i in outcome.shard.items]
+                    continue
+                for row in outcome.result:
                     records.append(row)
                 if bar is not None:
-                    bar.update(1)
-    finally:
-        if bar is not None:
-            bar.close()
-    summary = {**settings, **summarize_episodes([done[i] for i in range(num_scenes)])}
-    if records is not None:
-        records.write_summary(summary)
-    return summary
+                    bar.update(len(outcome.result))
+        finally:
+            if bar is not None:
+                bar.close()
 
 
 def summarize_episodes(rows: list[dict]) -> dict:
@@ -585,6 +641,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         sensors=args.sensors,
         colors=args.colors,
         out=args.out,
+        workers=args.workers,
+        backend=args.backend,
+        address=args.address,
     )
     if args.json:
         print(json.dumps(summary, indent=1, allow_nan=False))
@@ -683,6 +742,15 @@ def add_run_parsers(sub) -> None:
         help="folder for one JSON record per episode and the summary; a rerun resumes",
     )
     e.add_argument("--json", action="store_true", help="print only the summary JSON")
+    e.add_argument(
+        "--workers",
+        type=positive_int,
+        default=1,
+        help="episodes in parallel, one worker process each (models loaded once per worker)",
+    )
+    from scl.distributed.backends import add_backend_arguments
+
+    add_backend_arguments(e)
     e.set_defaults(
         func=cmd_evaluate,
         outputs={"out": Output("folder")},

@@ -325,10 +325,14 @@ class _Worker:
             how = f"exited with code {code}"
         return f"worker process {self.process.pid} {how}"
 
-    def stop(self, graceful: bool) -> None:
-        if graceful and self.process.is_alive():
+    def ask_to_stop(self) -> None:
+        if self.process.is_alive():
             with suppress(BrokenPipeError, OSError):
                 self.conn.send(None)
+
+    def stop(self, graceful: bool) -> None:
+        if graceful:
+            self.ask_to_stop()
             self.process.join(timeout=10)
         if self.process.is_alive():
             self.process.terminate()
@@ -416,6 +420,9 @@ class _ProcessRunner(ShardRunner):
         self.pool[index] = _Worker(self.ctx, self.task, self.spec.fault)
 
     def close(self, graceful: bool = True) -> None:
+        if graceful:  # all at once: each takes a moment to wind down
+            for worker in self.pool:
+                worker.ask_to_stop()
         for worker in self.pool:
             worker.stop(graceful)
         self.pool = []

@@ -6,6 +6,10 @@ each one ends; ``DIR/summary.json`` the metrics over the requested episodes, wri
 A rerun of the same command skips the episodes already recorded, so an interrupted evaluation
 loses at most the episode that was running. A rerun with other settings is refused (its
 episodes would not be comparable); ``--num-scenes`` may grow, as a dataset's may.
+
+The object keeps only the recorded indices, not the rows: an evaluation of thousands of
+episodes in parallel streams each row to the file and reads them back once, for the summary.
+An index is recorded once: a second row for it (a retried shard's) is not appended.
 """
 
 from __future__ import annotations
@@ -35,7 +39,7 @@ class EpisodeRecords:
     def __init__(self, folder: str | Path, settings: Mapping[str, Any]) -> None:
         self.folder = Path(folder)
         self.settings = dict(settings)
-        self._rows: dict[int, dict] = {}
+        self._indices: set[int] = set()
         self.folder.mkdir(parents=True, exist_ok=True)
         self._check_settings()
         self._load()
@@ -73,20 +77,47 @@ class EpisodeRecords:
                 index = int(row["index"])
             except (ValueError, KeyError, TypeError):
                 continue
-            self._rows[index] = row
+            if index in self._indices:
+                continue  # a duplicate, from before duplicates were refused
+            self._indices.add(index)
             kept.append(line)
         if len(kept) != len(lines):
             write_text_atomic(self.episodes_path, "".join(k + "\n" for k in kept))
 
-    def done(self) -> dict[int, dict]:
-        """Recorded rows by episode index."""
-        return dict(self._rows)
+    def indices(self) -> set[int]:
+        """The recorded episode indices."""
+        return set(self._indices)
 
-    def append(self, row: dict) -> None:
-        """Record one finished episode (one line, flushed before returning)."""
+    def done(self) -> dict[int, dict]:
+        """Recorded rows by episode index (read from the file)."""
+        if not self.episodes_path.exists():
+            return {}
+        rows = {}
+        for line in self.episodes_path.read_text(encoding="utf-8").splitlines():
+            row = json.loads(line)
+            rows.setdefault(int(row["index"]), row)
+        return rows
+
+    def rows(self, count: int) -> list[dict]:
+        """The rows of episodes ``0 .. count-1``, in index order (all must be recorded)."""
+        done = self.done()
+        missing = [i for i in range(count) if i not in done]
+        if missing:
+            raise EvaluationFolderError(
+                f"{self.folder}: {len(missing)} episode(s) not recorded (first: {missing[0]})"
+            )
+        return [done[i] for i in range(count)]
+
+    def append(self, row: dict) -> bool:
+        """Record one finished episode (one line, flushed before returning); ``False`` (and
+        nothing written) when its index is recorded already."""
+        index = int(row["index"])
+        if index in self._indices:
+            return False
         with self.episodes_path.open("a", encoding="utf-8") as f:
             f.write(json.dumps(row, allow_nan=False) + "\n")
-        self._rows[int(row["index"])] = row
+        self._indices.add(index)
+        return True
 
     def write_summary(self, summary: Mapping[str, Any]) -> Path:
         return write_text_atomic(
