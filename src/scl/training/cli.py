@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from pathlib import Path
 
@@ -81,6 +82,11 @@ def run_train(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.suffix != ".safetensors":
         raise DatasetError(f"{out}: --out must end in .safetensors")
+    if int(os.environ.get("WORLD_SIZE", "1") or 1) > 1:
+        raise DatasetError(
+            f"scl train {args.model} runs in one process; under torchrun only "
+            "scl train dependency is distributed"
+        )
     progress = not args.quiet
     caches = {"seed": args.noise_seed, "workers": args.workers, "progress": progress}
     train = [ensure_cache(Path(d), sensors=args.sensors, **caches) for d in args.data]

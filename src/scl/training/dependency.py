@@ -19,6 +19,15 @@ sweep_thresholds`), and the epoch with the best (F1, exact-graph rate) at its ow
 is kept. The output file holds those weights with :math:`t^*` and the validation metrics in its
 sidecar. Everything is seeded (initialisation, order, augmentation) from ``seed`` and the epoch
 number, so a run resumed from its checkpoint continues exactly as if never stopped.
+
+Under ``torchrun`` (:mod:`scl.distributed.ddp`) ``batch_size`` is per process: every process
+draws the same seeded order and augmentation of each global batch of ``batch_size × N`` scenes
+and trains on its contiguous part, in DistributedDataParallel. (This is the job of torch's
+``DistributedSampler``, done per batch instead of per epoch: that sampler strides over the whole
+epoch and pads it, so its batches would not be the single process's.) Each process's loss is
+its pairs' BCE sum over the global batch's pair count, times N, so the averaged gradient is the
+one of the whole batch: N processes follow the loss curve of one process with N times the
+batch. Only rank 0 writes the checkpoint, the weights and the log.
 """
 
 from __future__ import annotations
@@ -38,6 +47,7 @@ from torch import nn
 from torch.nn import functional
 
 from scl.core.outputs import write_text_atomic
+from scl.distributed.ddp import DistributedContext, wrap
 from scl.models.dependency import DependencyModel, DependencyModelConfig
 from scl.models.io import config_from_dict, config_to_dict, load_model, save_model
 from scl.models.posenc import PositionalEncoder, PositionalEncoderConfig
@@ -189,6 +199,18 @@ def _jitter(graphs: Sequence[SceneGraph], rng: np.random.Generator, std: float):
     ]
 
 
+class _PairLogits(nn.Module):
+    """:func:`batch_logits` as a module's ``forward``, so that DistributedDataParallel (which
+    synchronises gradients of what runs through its own ``forward``) sees the whole pass."""
+
+    def __init__(self, model: DependencyModel) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, batch) -> torch.Tensor:
+        return batch_logits(self.model, batch)
+
+
 def _ckpt_dir(out: Path) -> Path:
     return out.with_name(out.stem + ".ckpt")
 
@@ -213,6 +235,7 @@ def train_dependency(
     cfg: DependencyTrainConfig,
     log: Callable[[dict[str, Any]], None] | None = None,
     extra: dict[str, Any] | None = None,
+    dist: DistributedContext | None = None,
 ) -> DependencyTrainResult:
     """Train, select on validation, write ``out`` (+ sidecar); resumable from ``out``'s
     checkpoint folder (``<out>.ckpt/``) when it exists with the same configuration.
@@ -224,23 +247,31 @@ def train_dependency(
         cfg: Settings.
         log: Receives one record per epoch.
         extra: Provenance stored in the sidecar.
+        dist: The ``torchrun`` process group this process is part of (module docstring);
+            ``None``: a single process.
     """
     out = Path(out)
     log = log or (lambda record: None)
+    dist = dist or DistributedContext()
+    if not dist.is_main:  # only rank 0 writes; the others keep the same state silently
+        log = lambda record: None  # noqa: E731
     if not train:
         raise ValueError("no training scenes")
     if cfg.threads is not None:
         torch.set_num_threads(cfg.threads)
     encoder = PositionalEncoder(cfg.posenc).to(cfg.device)
     pos_weight = cfg.pos_weight if cfg.pos_weight is not None else _pos_weight(train)
-    steps_per_epoch = math.ceil(len(train) / cfg.batch_size)
+    world = dist.world_size
+    global_batch = cfg.batch_size * world
+    steps_per_epoch = math.ceil(len(train) / global_batch)
+    config = cfg.to_dict() | ({"world_size": world} if world > 1 else {})
     total_steps = cfg.epochs * steps_per_epoch
 
     torch.manual_seed(cfg.seed)
     model = DependencyModel(cfg.model).to(cfg.device)
     opt = _make_optimizer(model, cfg)
     state: dict[str, Any] = {
-        "config": cfg.to_dict(),
+        "config": config,
         "epoch": 0,
         "best_score": None,
         "best_epoch": -1,
@@ -252,7 +283,7 @@ def train_dependency(
     ck = _ckpt_dir(out)
     if (ck / "state.json").exists():
         saved = json.loads((ck / "state.json").read_text())
-        if saved.get("config") == json.loads(json.dumps(cfg.to_dict())):
+        if saved.get("config") == json.loads(json.dumps(config)):
             model = load_model(ck / "model.safetensors", cfg.device)
             opt = _make_optimizer(model, cfg)
             opt.load_state_dict(torch.load(ck / "optimizer.pt", weights_only=True))
@@ -262,6 +293,7 @@ def train_dependency(
             log({"warning": f"{ck} holds another configuration; starting afresh"})
     run_start = time.perf_counter() - float(state["elapsed_s"])
     pw = torch.tensor(pos_weight, device=cfg.device)
+    net = wrap(_PairLogits(model), dist, cfg.device) if world > 1 else None
 
     for epoch in range(int(state["epoch"]), cfg.epochs):
         t_epoch = time.perf_counter()
@@ -273,18 +305,23 @@ def train_dependency(
             step = epoch * steps_per_epoch + b
             for group in opt.param_groups:
                 group["lr"] = _lr(step, total_steps, steps_per_epoch, cfg.lr)
-            idx = order[b * cfg.batch_size : (b + 1) * cfg.batch_size]
+            idx = order[b * global_batch : (b + 1) * global_batch]
             chunk = _jitter([train[i] for i in idx], rng, cfg.centroid_noise)
-            batch = collate_graphs(chunk, encoder, _shifts(rng, len(chunk), cfg)).to(cfg.device)
-            logits = batch_logits(model, batch)
-            loss = functional.binary_cross_entropy_with_logits(
-                logits, batch.pair_label, pos_weight=pw
-            )
+            shifts = _shifts(rng, len(chunk), cfg)
+            if world == 1:
+                batch = collate_graphs(chunk, encoder, shifts).to(cfg.device)
+                logits = batch_logits(model, batch)
+                loss = functional.binary_cross_entropy_with_logits(
+                    logits, batch.pair_label, pos_weight=pw
+                )
+                reported = float(loss.detach())
+            else:
+                loss, reported = _part_loss(net, chunk, shifts, encoder, pw, dist, cfg.device)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
             opt.step()
-            losses.append(float(loss.detach()))
+            losses.append(reported)
         record: dict[str, Any] = {
             "epoch": epoch + 1,
             "loss": float(np.mean(losses)),
@@ -321,9 +358,11 @@ def train_dependency(
                 best_threshold=t_star,
                 best_val=metrics.to_dict() if metrics else None,
             )
-            _write_output(model, out, state, cfg, pos_weight, extra)
+            if dist.is_main:
+                _write_output(model, out, state, cfg, pos_weight, extra)
         state["history"].append(record)
-        _save_ckpt(out, model, opt, state)
+        if dist.is_main:
+            _save_ckpt(out, model, opt, state)
         log(record)
         if (
             cfg.patience is not None
@@ -333,8 +372,10 @@ def train_dependency(
             log({"early_stop_epoch": epoch + 1})
             break
     # refresh the sidecar with the final training time
-    best = load_model(out, cfg.device)
-    _write_output(best, out, state, cfg, pos_weight, extra)
+    if dist.is_main:
+        best = load_model(out, cfg.device)
+        _write_output(best, out, state, cfg, pos_weight, extra)
+    dist.barrier()  # the weights are written before any process returns
     return DependencyTrainResult(
         out=out,
         best_epoch=int(state["best_epoch"]),
@@ -344,6 +385,31 @@ def train_dependency(
         epochs_run=int(state["epoch"]),
         history=list(state["history"]),
     )
+
+
+def _part_loss(
+    net: nn.Module,
+    chunk: Sequence[SceneGraph],
+    shifts: np.ndarray,
+    encoder: PositionalEncoder,
+    pos_weight: torch.Tensor,
+    dist: DistributedContext,
+    device: str,
+) -> tuple[torch.Tensor, float]:
+    """This rank's loss on its part of a global batch (scaled so that DistributedDataParallel's
+    average of the gradients is the gradient of the whole batch's mean BCE) and the whole
+    batch's mean BCE, summed over the ranks (for the log)."""
+    pairs = sum(g.num_nodes * (g.num_nodes - 1) for g in chunk)
+    mine = dist.part(len(chunk))
+    weight = dist.world_size / pairs
+    if len(mine) == 0:  # a short last batch left nothing here: a pass that adds nothing, so
+        mine, weight = np.array([0]), 0.0  # that this rank still takes part in the all-reduce
+    batch = collate_graphs([chunk[k] for k in mine], encoder, shifts[mine]).to(device)
+    summed = functional.binary_cross_entropy_with_logits(
+        net(batch), batch.pair_label, pos_weight=pos_weight, reduction="sum"
+    )
+    reported = dist.sum(float(summed.detach()) if weight else 0.0) / pairs
+    return summed * weight, reported
 
 
 def _write_output(

@@ -153,9 +153,21 @@ def run_train_graph(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.suffix != ".safetensors":
         raise DatasetError(f"{out}: --out must end in .safetensors")
-    progress = not args.quiet
+    from scl.distributed.ddp import distributed_context, rank_device
+
+    dist = distributed_context(args.device)  # under torchrun: join its process group
+    if dist.is_distributed and args.model != "dependency":
+        raise DatasetError(
+            f"scl train {args.model} runs in one process; under torchrun only "
+            "scl train dependency is distributed"
+        )
+    args.device = rank_device(args.device, dist)
+    progress = not args.quiet and dist.is_main
     source = feature_source(args, args.noise_seed)
     t0 = time.perf_counter()
+    # Rank 0 loads first (building the feature caches once), the others then read them.
+    if not dist.is_main:
+        dist.barrier()
     train = _load_many(args.data, source, args.workers, args.limit, progress)
     gt_source = None
     if args.gt_data:
@@ -163,11 +175,13 @@ def run_train_graph(args: argparse.Namespace) -> int:
         gt_source = feature_source(as_gt, args.noise_seed)
         train += _load_many(args.gt_data, gt_source, args.workers, args.gt_limit, progress)
     val = _load_many([args.val], source, args.workers, args.limit, progress) if args.val else None
+    if dist.is_main:
+        dist.barrier()
     feature_s = time.perf_counter() - t0
     out.parent.mkdir(parents=True, exist_ok=True)
     from scl.training.common import Log
 
-    log = Log(out.with_suffix(".log.jsonl"), quiet=args.quiet)
+    log = Log(out.with_suffix(".log.jsonl") if dist.is_main else None, quiet=not progress)
     extra: dict[str, Any] = {
         "data": list(args.data),
         "val": args.val,
@@ -177,6 +191,7 @@ def run_train_graph(args: argparse.Namespace) -> int:
         "feature_seconds": feature_s,
         "train_scenes": len(train),
         "val_scenes": len(val) if val else 0,
+        **({"torchrun_processes": dist.world_size} if dist.is_distributed else {}),
     }
     if args.model == "dependency":
         from scl.training.dependency import (
@@ -199,7 +214,7 @@ def run_train_graph(args: argparse.Namespace) -> int:
             threads=args.threads,
             patience=args.patience,
         )
-        res = train_dependency(train, val, out, cfg, log, extra)
+        res = train_dependency(train, val, out, cfg, log, extra, dist)
         summary = {
             "out": str(out),
             "best_epoch": res.best_epoch,
@@ -228,7 +243,7 @@ def run_train_graph(args: argparse.Namespace) -> int:
             threads=args.threads,
         )
         summary = train_mlp_baseline(train, val, out, mcfg, log, extra)
-    if not args.quiet:
+    if not args.quiet and dist.is_main:
         print(json.dumps(summary))
     return 0
 
