@@ -11,9 +11,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/, for the scenes
 
-from scl.distributed.ddp import distributed_context  # noqa: E402
-from scl.training.dependency import DependencyTrainConfig, train_dependency  # noqa: E402
-from training.test_dependency import TINY, synthetic_scene  # noqa: E402
+from scl.distributed.ddp import distributed_context
+from scl.training.dependency import DependencyTrainConfig, train_dependency
+from training.test_dependency import TINY, synthetic_scene
 
 SCENES = 21
 """Not a multiple of the global batch: the last batch is short (one rank gets one scene)."""
@@ -30,7 +30,6 @@ def config(batch_size: int) -> DependencyTrainConfig:
 
 def main(out_dir: str, batch_size: int) -> None:
     dist = distributed_context("cpu")
-    records: list[dict] = []
     result = train_dependency(
         scenes(), None, Path(out_dir) / "dep.safetensors", config(batch_size), dist=dist
     )

@@ -69,7 +69,8 @@ def test_the_other_trainers_refuse_to_run_under_torchrun(tmp_path, monkeypatch, 
     monkeypatch.setenv("WORLD_SIZE", "2")
     data = tmp_path / "data"
     (data / "scenes").mkdir(parents=True)
-    rc = main(["train", "classifier", "--data", str(data), "--out", str(tmp_path / "c.safetensors")])
+    out = tmp_path / "c.safetensors"
+    rc = main(["train", "classifier", "--data", str(data), "--out", str(out)])
     err = capsys.readouterr().err
     assert rc == 1 and "only scl train dependency is distributed" in err
     assert err.count("\n") == 1
