@@ -139,3 +139,30 @@ def test_datasets_from_before_families_resume_as_algorithm1(tmp_path):
     assert summary.skipped_complete == 1
     with pytest.raises(DatasetError, match="family"):
         generate_dataset(tmp_path, replace(settings, family="mixed"), progress=False)
+
+
+def test_a_worker_killed_mid_run_leaves_every_scene_exactly_once(tmp_path):
+    """``scl generate --workers 2`` with the worker that starts scene 3 killed (SIGKILL): the
+    run completes, its shard runs again, and the dataset is the one a single process makes."""
+    small = ["--num-scenes", "5", "--seed", "5", "--resolution", "32", "--objects", "3-4",
+             "--levels", "2-2", "--quiet"]  # fmt: skip
+    reference = generate_dataset(
+        tmp_path / "ref",
+        DatasetSettings(num_scenes=5, seed=5, objects=(3, 4), levels=(2, 2), resolution=32),
+        progress=False,
+    )
+    env = {**os.environ, "SCL_FAULT_KILL_SHARD": f"3:{tmp_path / 'killed'}"}
+    result = scl("generate", *small, "--workers", "2", "--out", str(tmp_path / "run"), env=env)
+    assert result.returncode == 0, result.stderr
+    assert (tmp_path / "killed").exists()  # the hook fired: a worker died holding scene 3
+    assert "5 generated, 0 already complete" in result.stdout  # each scene counted once
+    paths, ref = DatasetPaths(tmp_path / "run"), DatasetPaths(tmp_path / "ref")
+    assert sorted(p.name for p in (tmp_path / "run" / "scenes").iterdir()) == sorted(
+        p.name for p in (tmp_path / "ref" / "scenes").iterdir()
+    )  # no gaps, nothing extra
+    for i in range(reference.generated):
+        assert paths.scene(i).read_text() == ref.scene(i).read_text()
+        assert paths.initial(i).read_text() == ref.initial(i).read_text()
+    manifest = json.loads((tmp_path / "run" / "manifest.json").read_text())
+    assert manifest["counts"]["state"] == "complete" and manifest["counts"]["scenes"] == 5
+    assert not list((tmp_path / "run").glob("*/*.tmp"))

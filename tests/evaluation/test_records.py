@@ -36,3 +36,16 @@ def test_a_summary_with_nan_is_refused_not_written_as_invalid_json(tmp_path):
     with pytest.raises(ValueError):
         records.write_summary({"success_rate": float("nan")})
     assert not (tmp_path / "ev" / "summary.json").exists()
+
+
+def test_an_index_is_recorded_once_and_rows_come_in_index_order(tmp_path):
+    records = EpisodeRecords(tmp_path / "ev", SETTINGS)
+    assert records.append({"index": 1, "success": True})
+    assert not records.append({"index": 1, "success": False})  # a retried shard's row
+    assert records.append({"index": 0, "success": False})
+    assert records.indices() == {0, 1}
+    assert [r["index"] for r in records.rows(2)] == [0, 1]
+    assert records.rows(2)[1]["success"] is True
+    assert len((tmp_path / "ev" / "episodes.jsonl").read_text().splitlines()) == 2
+    with pytest.raises(EvaluationFolderError, match=r"1 episode\(s\) not recorded \(first: 2\)"):
+        records.rows(3)

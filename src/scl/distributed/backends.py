@@ -386,8 +386,8 @@ class _ProcessRunner(ShardRunner):
                 handles[w.process.sentinel] = w
             for ready in wait(list(handles)):
                 worker = handles[ready]
-                if worker.state == "idle":
-                    continue  # both of its handles fired; handled already
+                if worker.state == "idle" or worker not in self.pool:
+                    continue  # both of its handles fired: handled already (or replaced)
                 message = worker.receive()
                 if message is None and worker.process.is_alive():
                     continue
