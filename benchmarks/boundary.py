@@ -26,10 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
-import time
-import traceback
 from pathlib import Path
 
 import numpy as np
@@ -54,41 +51,29 @@ SETTINGS = {
     },
 }
 OBJECTS, LEVELS = (8, 10), (3, 3)
-_STATE: dict = {}
 
 
-def _init(weights: str | None) -> None:
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    import torch
+def episode_task(setting: str, seed: int, split: str, colors: str, weights: str | None):
+    """The episodes of one setting as shards (:class:`scl.evaluation.episodes.EpisodeTask`):
+    the learned method, models loaded once per worker; a crash is recorded, not raised."""
+    from scl.evaluation.episodes import EpisodeTask
 
-    from scl.pipeline import MethodModels
-    from scl.scenes.generator import GeneratorConfig, StructureGenerator
-
-    torch.set_num_threads(1)
-    _STATE["models"] = MethodModels.load(weights)
-    _STATE["gen"] = StructureGenerator(GeneratorConfig(objects=OBJECTS, levels=LEVELS))
-
-
-def run_episode(job: tuple[str, int, str, int, str]) -> dict:
-    """One episode → its JSON record (a crash is recorded, not raised)."""
-    from scl.run import EpisodeSpec, evaluate_episode
-
-    setting, seed, split, index, colors = job
     spec = SETTINGS[setting]
-    record: dict = {"setting": setting, "seed": seed, "split": split, "index": index}
-    t0 = time.perf_counter()
-    try:
-        episode = EpisodeSpec(
-            "scl", seed, split, index, spec["sensors"], colors, 1, spec["closed_loop"]
-        )
-        record.update(
-            evaluate_episode(_STATE["gen"], episode, _STATE["models"], executor=spec["executor"])
-        )
-    except Exception as exc:  # a crash is a finding: record it, keep going
-        record["error"] = f"{type(exc).__name__}: {exc}"
-        record["traceback"] = traceback.format_exc(limit=6)
-    record["episode_wall_s"] = round(time.perf_counter() - t0, 2)
-    return record
+    return EpisodeTask(
+        "scl",
+        seed,
+        split,
+        OBJECTS,
+        LEVELS,
+        spec["sensors"],
+        colors,
+        1,
+        spec["closed_loop"],
+        weights,
+        None,
+        tuple(spec["executor"].items()),
+        record_crashes=True,
+    )
 
 
 def summarize(records: list[dict]) -> dict:
@@ -120,7 +105,9 @@ def summarize(records: list[dict]) -> dict:
         if any(r["in_place"] for r in ok)
         else None,
         "planning_s": float(np.mean([r["planning_s"] for r in ok])) if ok else None,
-        "episode_wall_s": float(np.mean([r["episode_wall_s"] for r in records])) if n else None,
+        "episode_wall_s": float(np.mean([r.get("episode_wall_s", 0.0) for r in records]))
+        if n
+        else None,
         "failures": [
             {"index": r["index"], "failure": r.get("failure") or r.get("error")}
             for r in records
@@ -143,32 +130,42 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--split", choices=("heldout", "test"), default="heldout")
     parser.add_argument("--colors", choices=("random", "single", "class"), default="random")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--backend", choices=("local", "ray"), default="local")
+    parser.add_argument("--address", default=None, help="with --backend ray: a cluster")
     parser.add_argument("--weights", help="folder with the weights (default: shipped)")
     parser.add_argument("--out", type=Path, default=Path("docs/results/boundary"))
     args = parser.parse_args(argv)
     command = portable_command("benchmarks/boundary.py", argv if argv is not None else sys.argv[1:])
     args.out.mkdir(parents=True, exist_ok=True)
-    jobs = []
-    for setting in args.setting:
-        done = _done(args.out / f"{setting}.jsonl")
-        jobs += [
-            (setting, args.seed, args.split, i, args.colors)
-            for i in range(args.scenes)
-            if i not in done
-        ]
-    import multiprocessing as mp
+    from scl.distributed.backends import BackendSpec, make_shards, open_runner
 
-    with mp.get_context("spawn").Pool(args.workers, _init, (args.weights,)) as pool:
-        for record in pool.imap_unordered(run_episode, jobs):
-            with (args.out / f"{record['setting']}.jsonl").open("a") as f:
-                f.write(json.dumps(record, allow_nan=False) + "\n")
-            print(
-                f"{record['setting']} {record['index']}: success {record.get('success')}, "
-                f"completion {record.get('completion', 0):.2f}, "
-                f"{record['episode_wall_s']:.0f} s"
-                + (f" ({record['error']})" if "error" in record else ""),
-                flush=True,
-            )
+    # One episode = one shard, tried once: a crash, or a worker that dies, is a finding and is
+    # recorded as such (scl.distributed.backends; the same executor as `scl evaluate`).
+    backend = BackendSpec(args.backend, args.workers, args.address, max_attempts=1)
+    for setting in args.setting:
+        path = args.out / f"{setting}.jsonl"
+        done = _done(path)
+        shards = make_shards(i for i in range(args.scenes) if i not in done)
+        if not shards:
+            continue
+        task = episode_task(setting, args.seed, args.split, args.colors, args.weights)
+        with open_runner(backend, task, len(shards)) as runner:
+            for outcome in runner.run(shards):
+                rows = outcome.result if outcome.ok else [
+                    {"index": i, "error": outcome.error, "traceback": outcome.detail or ""}
+                    for i in outcome.shard.items
+                ]  # fmt: skip
+                for row in rows:
+                    record = {"setting": setting, "seed": args.seed, "split": args.split, **row}
+                    with path.open("a") as f:
+                        f.write(json.dumps(record, allow_nan=False) + "\n")
+                    print(
+                        f"{setting} {record['index']}: success {record.get('success')}, "
+                        f"completion {record.get('completion', 0):.2f}, "
+                        f"{record.get('episode_wall_s', 0):.0f} s"
+                        + (f" ({record['error']})" if "error" in record else ""),
+                        flush=True,
+                    )
     summary_path = args.out / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
     for setting in args.setting:

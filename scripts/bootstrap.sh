@@ -22,6 +22,8 @@ fi
 stamp=.venv/.scl-installed
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   .venv/bin/python -m pip install -q --upgrade pip >/dev/null
-  .venv/bin/python -m pip install -q -e ".[dev]"
+  # ray: the optional distributed backend (scl generate/evaluate --backend ray); installed here
+  # so that the tests comparing it with local processes run
+  .venv/bin/python -m pip install -q -e ".[dev,ray]"
   touch "$stamp"
 fi

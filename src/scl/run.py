@@ -466,6 +466,7 @@ def evaluate_planner(
     backend: str = "local",
     address: str | None = None,
     max_attempts: int = 3,
+    timing: dict | None = None,
 ) -> dict:
     """The paper's metrics (CONTRACT.md §5b, §7) of ``planner`` over ``num_scenes`` generated
     scene pairs of the seed stream ``split`` (``test``: development; ``heldout``: the stream
@@ -479,7 +480,9 @@ def evaluate_planner(
     depend on the backend, the worker count or the order episodes end in (apart from their
     wall-clock fields), and the summary is computed over them in index order. An episode that
     raises, or whose worker dies, runs again (``max_attempts`` in all); one that still fails
-    ends the evaluation with an error naming it, after the others are recorded."""
+    ends the evaluation with an error naming it, after the others are recorded. ``timing``, if
+    given, receives ``workers``, ``startup_s`` (starting them and loading their models) and
+    ``wall_s`` of the episodes run (benchmarks/scaling.py)."""
     import tempfile
 
     from scl.distributed.backends import (
@@ -532,7 +535,10 @@ def evaluate_planner(
         spec = BackendSpec(backend, workers, address, max_attempts, FaultHook.from_environment())
         failed: list[tuple[int, str]] = []
         if shards:
-            _run_episodes(records, task, spec, shards, num_scenes, progress, failed)
+            t0 = time.perf_counter()
+            used = _run_episodes(records, task, spec, shards, num_scenes, progress, failed)
+            if timing is not None:
+                timing.update(used, wall_s=time.perf_counter() - t0)
         if failed:
             first, error = failed[0]
             raise RunInputError(
@@ -549,8 +555,9 @@ def evaluate_planner(
             scratch.cleanup()
 
 
-def _run_episodes(records, task, spec, shards, num_scenes, progress, failed) -> None:
-    """Run ``shards`` of episodes on ``spec``'s backend, appending each row as it arrives."""
+def _run_episodes(records, task, spec, shards, num_scenes, progress, failed) -> dict:
+    """Run ``shards`` of episodes on ``spec``'s backend, appending each row as it arrives;
+    returns the workers used and their start-up seconds."""
     from scl.distributed.backends import open_runner
 
     with open_runner(spec, task, len(shards), quiet=not progress) as runner:
@@ -578,6 +585,7 @@ def _run_episodes(records, task, spec, shards, num_scenes, progress, failed) -> 
         finally:
             if bar is not None:
                 bar.close()
+    return {"workers": runner.workers, "startup_s": runner.startup_s}
 
 
 def summarize_episodes(rows: list[dict]) -> dict:
