@@ -5,8 +5,10 @@ For every configuration it measures the wall time of the call, the part spent st
 workers (spawning them, importing, building generators / loading models; Ray: creating the
 actors on an instance started once beforehand, as on a cluster) and the rest, the work. It
 checks that every configuration produced the same scenes (hashes of the scene files and the
-renders) and the same episode records (every field but the wall-clock ones), and derives the
-per-scene and per-episode costs (worker-seconds) that ``docs/scale.md`` projects from.
+renders) and the same episode records (every field but the clocks' ones), and derives the
+per-scene and per-episode costs that ``docs/scale.md`` projects from: worker-seconds (wall
+time × workers) and the CPU seconds the workers' processes used, which other jobs on the same
+cores do not inflate.
 
 The configurations run interleaved, ``--repeats`` times, and the best run of each is kept:
 the machine's cores may be shared with other jobs (the load average before and after each run
@@ -84,6 +86,7 @@ def run_generate(backend: str, workers: int, scenes: int, seed: int) -> dict:
         "scenes_per_s": round(s.generated / work, 3),
         "scenes_per_s_with_startup": round(s.scenes_per_s, 3),
         "worker_s_per_scene": round(s.workers * work / s.generated, 3),
+        "cpu_s_per_scene": round(s.cpu_s / s.generated, 3),
         "bytes_per_scene": size // s.generated,
         "load_before": load,
         "load_after": _load(),
@@ -101,10 +104,12 @@ def run_evaluate(backend: str, workers: int, episodes: int, seed: int) -> dict:
             workers=workers, backend=backend, timing=timing,
         )  # fmt: skip
         wall = time.perf_counter() - t0
-        rows = EpisodeRecords(folder, {k: v for k, v in summary.items() if k in _SETTINGS})
+        records = EpisodeRecords(folder, {k: v for k, v in summary.items() if k in _SETTINGS})
+        rows = records.rows(episodes)
         digest = hashlib.sha256(
-            json.dumps([without_wall_clock(r) for r in rows.rows(episodes)]).encode()
+            json.dumps([without_wall_clock(r) for r in rows]).encode()
         ).hexdigest()
+        cpu = sum(r["episode_cpu_s"] for r in rows) / episodes
     finally:
         shutil.rmtree(folder, ignore_errors=True)
     work = timing["wall_s"] - timing["startup_s"]
@@ -118,6 +123,7 @@ def run_evaluate(backend: str, workers: int, episodes: int, seed: int) -> dict:
         "episodes_per_s": round(episodes / work, 4),
         "episodes_per_s_with_startup": round(episodes / wall, 4),
         "worker_s_per_episode": round(timing["workers"] * work / episodes, 2),
+        "cpu_s_per_episode": round(cpu, 2),
         "success_rate": summary["success_rate"],
         "load_before": load,
         "load_after": _load(),
@@ -150,6 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
     command = portable_command("benchmarks/scaling.py", argv if argv is not None else sys.argv[1:])
+    commit = git_commit()  # of the code measured (a commit made meanwhile must not count)
 
     import ray
 
@@ -173,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     gen, ev = best(gen_runs, "scenes_per_s"), best(eval_runs, "episodes_per_s")
     results = {
         "command": command,
-        "commit": git_commit(),
+        "commit": commit,
         "machine": f"{os.cpu_count()}-core {platform.processor() or platform.machine()}, no GPU",
         "development_figures": True,
         "settings": {

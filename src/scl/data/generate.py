@@ -134,9 +134,10 @@ class GenerationTask:
         generator, paths = state
         done = []
         for index in items:
+            cpu0 = time.process_time()
             record = produce_record(generator, self.settings, index)
             write_record(paths, record)
-            done.append((index, record.stats))
+            done.append((index, {**record.stats, "cpu_s": time.process_time() - cpu0}))
         return done
 
     def close(self, state: tuple[SceneGenerator, DatasetPaths]) -> None:
@@ -201,6 +202,8 @@ class GenerationSummary:
     startup_s: float = 0.0
     """Of ``wall_s``: starting the workers and their generators (Ray: the instance too)."""
     backend: str = "local"
+    cpu_s: float = 0.0
+    """CPU seconds the workers spent on the generated scenes (making and writing them)."""
 
     @property
     def scenes_per_s(self) -> float:
@@ -258,6 +261,7 @@ def generate_dataset(
     _write_manifest(paths, settings, {"complete": skipped, "state": "running"})
     rejections: Counter[str] = Counter()
     attempts = 0
+    cpu_s = 0.0
     failed: list[tuple[int, str]] = []
     bar = None
     done = 0
@@ -281,6 +285,7 @@ def generate_dataset(
                     for _, stats in outcome.result:
                         done += 1
                         attempts += stats["attempts"]
+                        cpu_s += stats["cpu_s"]
                         rejections.update(stats["rejections"])
                     if bar is not None:
                         bar.update(len(outcome.result))
@@ -310,7 +315,17 @@ def generate_dataset(
             f"{first}: {error}); the others are saved: rerun the same command to retry them"
         )
     return GenerationSummary(
-        out, len(wanted), skipped, done, attempts, dict(rejections), wall, used, startup_s, backend
+        out,
+        len(wanted),
+        skipped,
+        done,
+        attempts,
+        dict(rejections),
+        wall,
+        used,
+        startup_s,
+        backend,
+        cpu_s,
     )
 
 

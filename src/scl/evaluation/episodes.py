@@ -16,8 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-#: fields of an episode row that measure this machine's wall clock, not the episode
-WALL_CLOCK_FIELDS = ("planning_s", "wall_time_s", "episode_wall_s")
+#: fields of an episode row that measure this machine's clocks, not the episode
+WALL_CLOCK_FIELDS = ("planning_s", "wall_time_s", "episode_wall_s", "episode_cpu_s")
 
 
 @dataclass(frozen=True)
@@ -55,7 +55,8 @@ class EpisodeTask:
         return [self.episode(state, index) for index in items]
 
     def episode(self, state: tuple[Any, Any], index: int) -> dict:
-        """One episode's row (:func:`scl.run.evaluate_episode`), with ``episode_wall_s``."""
+        """One episode's row (:func:`scl.run.evaluate_episode`), with ``episode_wall_s`` and
+        ``episode_cpu_s`` (this process's CPU seconds)."""
         from scl.run import EpisodeSpec, evaluate_episode
 
         gen, models = state
@@ -69,7 +70,7 @@ class EpisodeTask:
             self.robots,
             self.closed_loop,
         )
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.process_time()
         try:
             row = evaluate_episode(
                 gen,
@@ -87,6 +88,7 @@ class EpisodeTask:
                 "traceback": traceback.format_exc(limit=6),
             }
         row["episode_wall_s"] = round(time.perf_counter() - t0, 2)
+        row["episode_cpu_s"] = round(time.process_time() - cpu0, 2)
         return row
 
     def close(self, state: tuple[Any, Any]) -> None:
