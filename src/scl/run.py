@@ -560,6 +560,8 @@ def _run_episodes(records, task, spec, shards, num_scenes, progress, failed) -> 
     returns the workers used and their start-up seconds."""
     from scl.distributed.backends import open_runner
 
+    if progress and spec.kind == "ray":
+        print("evaluate: starting the Ray workers", file=sys.stderr, flush=True)
     with open_runner(spec, task, len(shards), quiet=not progress) as runner:
         bar = None
         if progress:

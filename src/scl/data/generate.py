@@ -13,6 +13,7 @@ the result is the same as an uninterrupted run, whatever the backend and the wor
 from __future__ import annotations
 
 import json
+import sys
 import time
 from collections import Counter
 from collections.abc import Iterable
@@ -270,6 +271,8 @@ def generate_dataset(
     used = 1
     try:
         if shards:
+            if progress and backend == "ray":
+                print("generate: starting the Ray workers", file=sys.stderr, flush=True)
             runner = open_runner(spec, GenerationTask(settings, str(out)), len(shards),
                                  quiet=not progress)  # fmt: skip
             with runner:

@@ -477,6 +477,9 @@ class _RayRunner(ShardRunner):
                 where = spec.address or "a local instance"
                 raise BackendError(f"--backend ray: cannot start Ray on {where}: {exc}") from None
             self.owns_instance = True
+        # More actors than the cluster's CPUs would wait for a CPU forever.
+        cpus = int(ray.cluster_resources().get("CPU", 1))
+        self.workers = workers = max(1, min(workers, cpus))
         self.actor_class = ray.remote(num_cpus=1, max_restarts=0, max_task_retries=0)(_RayWorker)
         self.actors: list = []
         try:
