@@ -78,11 +78,13 @@ def test_evaluate_records_are_the_same_on_every_backend(local_ray, tmp_path, mon
     monkeypatch.setenv(FAULT_VARIABLE, f"0:{tmp_path / 'killed-ray'}")
     on_ray = evaluate("ray", 3, workers=2, backend="ray")
     assert (tmp_path / "killed-ray").exists()
-    for name in ("local", "ray"):  # every episode exactly once
+    # and in the driver's own process, one episode after another
+    evaluate("inline", 3, workers=1)
+    names = ("inline", "local", "ray")
+    for name in names:  # every episode exactly once
         assert sorted(r["index"] for r in rows(name)) == [0, 1, 2]
-    by_index = {name: {r["index"]: without_wall_clock(r) for r in rows(name)} for name in
-                ("local", "ray")}  # fmt: skip
-    assert by_index["local"] == by_index["ray"]
+    by_index = {name: {r["index"]: without_wall_clock(r) for r in rows(name)} for name in names}
+    assert by_index["local"] == by_index["ray"] == by_index["inline"]
     for key in ("success_rate", "completion_rate", "position_error", "orientation_error_sym"):
         assert local[key] == on_ray[key]
     assert [e["index"] for e in on_ray["episodes"]] == [0, 1, 2]  # summary in index order

@@ -41,25 +41,33 @@ class EpisodeTask:
     """An episode that raises becomes a row with ``error`` and ``traceback`` (a finding of a
     benchmark) instead of failing its shard (which is then retried)."""
 
-    def setup(self) -> tuple[Any, Any]:
+    def setup(self) -> tuple[Any, Any, int]:
+        """The generator and the models; torch on one thread, in every worker and in the
+        driver alike, so that the networks' sums are reduced in the same order whatever the
+        backend (another order can change a perceived pose in its last bits, and the physics
+        of the episode after it). The driver's thread count is restored by :meth:`close`."""
+        import torch
+
         from scl.pipeline import MethodModels
         from scl.scenes.generator import GeneratorConfig, StructureGenerator
 
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
         models = None
         if self.planner == "scl" or self.closed_loop:
             models = MethodModels.load(Path(self.weights) if self.weights else None)
         gen = StructureGenerator(GeneratorConfig(objects=self.objects, levels=self.levels))
-        return gen, models
+        return gen, models, threads
 
-    def run(self, state: tuple[Any, Any], items: tuple[int, ...]) -> list[dict]:
+    def run(self, state: tuple[Any, Any, int], items: tuple[int, ...]) -> list[dict]:
         return [self.episode(state, index) for index in items]
 
-    def episode(self, state: tuple[Any, Any], index: int) -> dict:
+    def episode(self, state: tuple[Any, Any, int], index: int) -> dict:
         """One episode's row (:func:`scl.run.evaluate_episode`), with ``episode_wall_s`` and
         ``episode_cpu_s`` (this process's CPU seconds)."""
         from scl.run import EpisodeSpec, evaluate_episode
 
-        gen, models = state
+        gen, models, _ = state
         spec = EpisodeSpec(
             self.planner,
             self.seed,
@@ -91,8 +99,11 @@ class EpisodeTask:
         row["episode_cpu_s"] = round(time.process_time() - cpu0, 2)
         return row
 
-    def close(self, state: tuple[Any, Any]) -> None:
+    def close(self, state: tuple[Any, Any, int]) -> None:
+        import torch
+
         state[0].close()
+        torch.set_num_threads(state[2])
 
 
 def without_wall_clock(row: dict) -> dict:
