@@ -166,3 +166,26 @@ def test_a_worker_killed_mid_run_leaves_every_scene_exactly_once(tmp_path):
     manifest = json.loads((tmp_path / "run" / "manifest.json").read_text())
     assert manifest["counts"]["state"] == "complete" and manifest["counts"]["scenes"] == 5
     assert not list((tmp_path / "run").glob("*/*.tmp"))
+
+
+def test_a_resumed_run_cuts_only_the_unfinished_indices_into_shards(tmp_path, monkeypatch):
+    from scl.distributed import backends
+
+    settings = DatasetSettings(
+        num_scenes=2, seed=3, objects=(3, 4), levels=(2, 2), observations=False, initial=False
+    )
+    first = generate_dataset(tmp_path, settings, progress=False)
+    assert (first.generated, first.skipped_complete) == (2, 0)
+    cut = []
+    real = backends.make_shards
+
+    def recording(indices, size=1):
+        cut.append(list(indices))
+        return real(cut[-1], size)
+
+    monkeypatch.setattr(backends, "make_shards", recording)
+    again = generate_dataset(tmp_path, replace(settings, num_scenes=4), progress=False)
+    assert cut == [[2, 3]]  # finished indices 0 and 1 are not run again
+    assert (again.generated, again.skipped_complete) == (2, 2)
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    assert manifest["counts"]["scenes"] == 4 and manifest["counts"]["state"] == "complete"
