@@ -147,6 +147,26 @@ def best(runs: list[dict], rate: str) -> dict:
     return out
 
 
+def cpu_means(results: dict) -> dict:
+    """CPU seconds per scene / episode of each configuration, averaged over its runs, and Ray's
+    over local processes' at 2 workers: the cost that other jobs on the cores do not inflate."""
+    out: dict = {}
+    for kind, key in (("generate", "cpu_s_per_scene"), ("evaluate", "cpu_s_per_episode")):
+        means = {}
+        for backend, workers in CONFIGS:
+            runs = [
+                r[key]
+                for r in results["all_runs"][kind]
+                if r["backend"] == backend and r["workers"] == workers
+            ]
+            means[f"{backend}-{workers}"] = round(sum(runs) / len(runs), 3)
+        out[kind] = {
+            **means,
+            "ray_vs_local_at_2_workers": round(means["ray-2"] / means["local-2"], 3),
+        }
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", type=int, default=20)
@@ -154,7 +174,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--seed", type=int, default=2024, help="test-stream base seed")
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument(
+        "--derive-only",
+        action="store_true",
+        help="recompute the derived figures of an existing --out from its all_runs",
+    )
     args = parser.parse_args(argv)
+    if args.derive_only:
+        results = json.loads(args.out.read_text())
+        results["cpu_mean"] = cpu_means(results)
+        args.out.write_text(json.dumps(results, indent=1) + "\n")
+        return 0
     command = portable_command("benchmarks/scaling.py", argv if argv is not None else sys.argv[1:])
     commit = git_commit()  # of the code measured (a commit made meanwhile must not count)
 
@@ -207,6 +237,7 @@ def main(argv: list[str] | None = None) -> int:
         },
         "all_runs": {"generate": gen_runs, "evaluate": eval_runs},
     }
+    results["cpu_mean"] = cpu_means(results)
     print(json.dumps({k: results[k] for k in ("identical", "ray_vs_local_at_2_workers",
                                               "speedup_2_vs_1_local")}))  # fmt: skip
     if args.out:
