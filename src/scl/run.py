@@ -462,22 +462,30 @@ def evaluate_planner(
     sensors: str = "realistic",
     colors: str = "random",
     out: str | Path | None = None,
+    family: str = "algorithm1",
 ) -> dict:
     """The paper's metrics (CONTRACT.md §5b, §7) of ``planner`` over ``num_scenes`` generated
     scene pairs of the seed stream ``split`` (``test``: development; ``heldout``: the stream
     reported figures come from): plan (from renders for ``scl``), execute with the simulated
-    robot, score. With ``out``, every episode is recorded there as it ends and a rerun resumes
+    robot, score. ``family``: the structure generator
+    (:func:`scl.scenes.compact.make_generator`: ``algorithm1``, ``compact`` or ``mixed``). With
+    ``out``, every episode is recorded there as it ends and a rerun resumes
     (:mod:`scl.evaluation.records`)."""
 
     from scl.evaluation.records import EpisodeRecords
     from scl.pipeline import MethodModels
-    from scl.scenes.generator import GeneratorConfig, StructureGenerator
+    from scl.scenes.compact import check_family, make_generator
 
     if planner not in PLANNERS:
         raise RunInputError(f"unknown planner {planner!r} (available: {', '.join(PLANNERS)})")
+    try:
+        check_family(family, objects, levels)
+    except ValueError as exc:
+        raise RunInputError(f"--family {family}: {exc}") from None
     settings = {
         "format": "scl.evaluation/1",
         "planner": planner,
+        "family": family,
         "num_scenes": num_scenes,
         "objects": list(objects),
         "levels": list(levels),
@@ -506,7 +514,7 @@ def evaluate_planner(
             file=sys.stderr,
         )
     try:
-        with StructureGenerator(GeneratorConfig(objects=objects, levels=levels)) as gen:
+        with make_generator(family, objects, levels) as gen:
             for i in todo:
                 episode = EpisodeSpec(planner, seed, split, i, sensors, colors, robots, closed_loop)
                 row = evaluate_episode(gen, episode, models, wall_budget_s=wall_budget_s)
@@ -585,6 +593,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         sensors=args.sensors,
         colors=args.colors,
         out=args.out,
+        family=args.family,
     )
     if args.json:
         print(json.dumps(summary, indent=1, allow_nan=False))
@@ -630,7 +639,9 @@ def add_sensing_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def add_run_parsers(sub) -> None:
-    """Register ``plan`` and ``run``."""
+    """Register ``plan``, ``run`` and ``evaluate``."""
+    from scl.cli import add_family_argument
+
     for name, help_text in (
         ("plan", "perceive a target (and initial) scene and write plan.json"),
         ("run", "plan and execute with the simulated robot; write result.json"),
@@ -668,6 +679,7 @@ def add_run_parsers(sub) -> None:
         help="seed stream: test (development, the default) or heldout (for reported figures; "
         "never debug on it, docs/held-out.md)",
     )
+    add_family_argument(e)
     e.add_argument("--robots", type=int, choices=(1, 2), default=1)
     e.add_argument("--closed-loop", action="store_true", help="re-observe with the cameras")
     e.add_argument("--weights", help="folder with the weights (default: shipped)")

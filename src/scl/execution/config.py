@@ -229,6 +229,9 @@ class ExecutorConfig:
     release_order: bool = True
     """Within that layer, also place an object before the neighbours that would block every
     release of it (:func:`~scl.execution.order.release_blockers`)."""
+    contact_order: bool = True
+    """Within that layer, and after the two above, build blocks meant to touch from the far
+    end of their group towards the arm (:func:`~scl.execution.order.contact_order`)."""
     friction_anchors: bool = True
     sleeping: bool = True
     rolling_resistance_m: float = 0.0005

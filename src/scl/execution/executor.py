@@ -65,6 +65,7 @@ from scl.execution.config import (
 from scl.execution.hardware import Cell
 from scl.execution.legs import (
     check_trajectory,
+    release_margins_of,
 )
 from scl.execution.motion import (
     Trajectory,
@@ -72,7 +73,7 @@ from scl.execution.motion import (
     wait,
 )
 from scl.execution.observer import Observer
-from scl.execution.order import descent_blockers, place_first, release_blockers
+from scl.execution.order import contact_order, descent_blockers, place_first, release_blockers
 from scl.execution.pick_place import PickPlaceMixin
 from scl.execution.planning_scene import Held, PlanningScene
 from scl.execution.recovery import Discrepancy, RecoveryMixin
@@ -260,7 +261,11 @@ class Episode(PickPlaceMixin, TwoArmMixin, RecoveryMixin):
         self._final_places = 0
         self._looked_since_work = False
         blockers = (
-            descent_blockers(self.scene, self.shapes, self.goal) if cfg.place_first_layer else {}
+            descent_blockers(
+                self.scene, self.shapes, self.goal, touch_overlap_m=cfg.margins.held_touch
+            )
+            if cfg.place_first_layer
+            else {}
         )
         if cfg.place_first_layer and cfg.release_order:
             released = release_blockers(
@@ -269,6 +274,16 @@ class Episode(PickPlaceMixin, TwoArmMixin, RecoveryMixin):
             for oid, found in released.items():
                 blockers.setdefault(oid, set()).update(found)
         self.place_first = place_first(blockers, self.supports)
+        if cfg.place_first_layer and cfg.contact_order:
+            ordered = {
+                oid: (*self.supports.get(oid, ()), *self.place_first.get(oid, ()))
+                for oid in self.goal
+            }
+            touch_gap = release_margins_of(cfg.margins, cfg.leg).held_object
+            base_xy = self.arms[0].base_pose.position_array[:2] if len(self.arms) == 1 else (0, 0)
+            rows = contact_order(self.scene, self.shapes, self.goal, ordered, touch_gap, base_xy)
+            for oid, before in place_first(rows, ordered).items():
+                self.place_first[oid] = tuple(sorted({*self.place_first.get(oid, ()), *before}))
         """Object → objects to place before it (it would block their descent or every release
         of theirs)."""
         self.scene.sync_objects(self.shapes, self.belief)

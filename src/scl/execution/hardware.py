@@ -18,6 +18,9 @@ method                    what it is                                a real cell
 contact``                 signal while descending)                  past a threshold
 ``vacuums[i].held_body_   the held block touches something (a stop  the same sensor while holding
 in_contact``              signal while placing)
+``vacuums[i].held_body_   the upward force (N) on the held block    the sensor's force along z,
+load_n``                  from what it touches (it sets down: the   the held block's weight
+                          force-limited final descent stops on it)  subtracted
 ``look(views)``           RGB-D images from calibrated cameras,     RealSense frames through
                           the robot's own pixels removed            librealsense, a URDF
                                                                     self-filter
@@ -75,6 +78,8 @@ class Vacuum(Protocol):
     def cup_in_contact(self) -> bool: ...
 
     def held_body_in_contact(self) -> bool: ...
+
+    def held_body_load_n(self) -> float: ...
 
 
 class Cell(Protocol):

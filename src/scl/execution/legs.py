@@ -9,9 +9,11 @@ held object attached to the tool.
 Motion pattern (heights are the tool tip's): rise to the transport height, joint move to above
 the pre-grasp, straight down to the pre-grasp (``pre_grasp_m`` out along the face normal), a
 straight approach along the normal until the cup touches, suction, a vertical lift to the
-transport height, a joint move to above the release, a vertical descent until the held object is
-``release_height_m`` above its goal (stopping early when it touches something), release, a
-straight retreat back along the cup axis, and a vertical rise.
+transport height, a joint move to above the release, a vertical descent to ``slow_zone_m``
+above the release (``release_height_m`` above the goal; stopping early when the held object
+touches something), a slow force-limited final descent that stops when the block sets down
+(the wrist reads an upward force) or ``place_overshoot_m`` below the goal, release, a straight
+retreat back along the cup axis, and a vertical rise.
 """
 
 from __future__ import annotations
@@ -42,6 +44,15 @@ class LegConfig:
     slow_zone_m: float = 0.012
     overshoot_m: float = 0.008
     release_height_m: float = 0.003
+    """The planned release: the held object this far above its goal (where the checks put it;
+    the force-limited final descent goes on from there until the block sets down)."""
+    place_overshoot_m: float = 0.004
+    """The final descent of a place ends this far below the goal unless the block sets down
+    first (``place_stop_load_n``): it stops on the contact, wherever its supports stand."""
+    place_stop_load_n: float = 0.05
+    """The final descent stops when what the held block touches pushes it up this hard (the
+    wrist's force reading, :meth:`~scl.execution.hardware.Vacuum.held_body_load_n`); a
+    neighbour it slides past beside it does not stop it."""
     retreat_m: float = 0.03
     transport_clearance_m: float = 0.03
     """The held object's lowest possible point stays this far above everything while moving
@@ -301,6 +312,22 @@ def release_margins_of(margins: Margins, cfg: LegConfig) -> Margins:
     )
 
 
+def goal_contacts(
+    scene: PlanningScene, leg: Leg, margins: Margins, cfg: LegConfig
+) -> tuple[int, ...] | str:
+    """The neighbours the object of ``leg`` is meant to touch at its goal: those nearer to it
+    there than the release's clearance (faces designed 0–1 mm apart), its supports left out;
+    the checks of its release and its descent let it touch them but not overlap them by more
+    than ``margins.held_touch``. A reason when the goal itself overlaps one by more (a goal in
+    a neighbour, not beside it). The scene's objects as they stand (the held one excluded)."""
+    gap = release_margins_of(margins, cfg).held_object
+    exclude = (leg.object_id, *leg.supports)
+    touch, overlap = scene.touching(leg.shape, leg.place_pose, gap, margins.held_touch, exclude)
+    if overlap:
+        return f"the goal overlaps object {overlap[0]}"
+    return tuple(touch)
+
+
 def solve_leg(
     arm: UR5eArm,
     arm_index: int,
@@ -347,6 +374,9 @@ def solve_leg(
     oid = leg.object_id
     held = Held(leg.shape, np.linalg.inv(T_ot))
     release_margins = release_margins_of(m, cfg)
+    touching = goal_contacts(scene, leg, m, cfg)
+    if isinstance(touching, str):
+        return f"release: {touching}"
 
     def check_pick(chain: list[FloatArray]) -> str | None:
         q_grasp, q_pre, q_ap = chain
@@ -366,6 +396,7 @@ def solve_leg(
                 held=held,
                 margins=release_margins,
                 held_ignore_objects=leg.supports,
+                held_touch_objects=touching,
             )
             if reason is not None:
                 return f"release: {reason}"
@@ -472,6 +503,9 @@ def check_leg_paths(
     held = Held(leg.shape, np.linalg.inv(leg.T_object_tool))
     every = cfg.check_every_steps
     lower_margins = replace(m, held_object=min(m.held_object, 0.001))
+    touching = goal_contacts(scene, leg, m, cfg)
+    if isinstance(touching, str):
+        return f"lower: {touching}"
     scene.move_object(oid, leg.pick_pose)
     # A vertical lift only moves the object away from its neighbours beside and below it
     # (e.g. a block standing 2 mm from another): those do not block the lift.
@@ -533,6 +567,7 @@ def check_leg_paths(
             held=held,
             margins=lower_margins,
             held_ignore_objects=leg.supports,
+            held_touch_objects=touching,
         )
         if reason is not None:
             return f"lower: {reason}"

@@ -14,6 +14,12 @@ but not for the arm. Two kinds of blocking are found before the first motion:
 Placing the blocked object first avoids both. These constraints are added to the supports only
 where they keep the order acyclic (two objects that block each other are left as the plan has
 them).
+
+A third, weaker order is for blocks meant to touch (:func:`contact_order`, issue 20): of two
+neighbours whose goals lie 0–1 mm apart, the one further from the arm goes first, so a row is
+built from its far end towards the arm. No block is then lowered into a slot between two
+placed ones, and the side of each new block that faces the arm — where the cup's tube and the
+wrist lean — is free. It is added after the other two, where it keeps the order acyclic.
 """
 
 from __future__ import annotations
@@ -45,19 +51,26 @@ def descent_blockers(
     goals: Mapping[int, Pose],
     margin_m: float = 0.001,
     rises_m: tuple[float, ...] = DESCENT_RISES_M,
+    touch_overlap_m: float = 0.0005,
 ) -> dict[int, set[int]]:
     """For every object, the others whose goal pose comes within ``margin_m`` of it while it
-    is lowered onto its goal (probed at ``rises_m`` above it). Leaves the scene's objects at
-    their goals: the caller re-syncs the scene."""
+    is lowered onto its goal (probed at ``rises_m`` above it). A neighbour it touches at its
+    goal (within ``margin_m`` there: a row's next block) blocks only when the raised object
+    would overlap it by more than ``touch_overlap_m`` (it reaches over the goal); a descent
+    along its face does not. Leaves the scene's objects at their goals: the caller re-syncs
+    the scene."""
     scene.sync_objects(shapes, goals)
     out: dict[int, set[int]] = {}
     for oid, goal in goals.items():
+        at_goal = set(scene.near_objects(shapes[oid], goal, margin_m))
         hits: set[int] = set()
         for rise in rises_m:
             raised = Pose.from_arrays(
                 goal.position_array + np.array([0.0, 0.0, rise]), goal.orientation_array
             )
-            hits.update(o for o in scene.near_objects(shapes[oid], raised, margin_m) if o != oid)
+            near = set(scene.near_objects(shapes[oid], raised, margin_m)) - at_goal
+            deep = set(scene.overlapping(shapes[oid], raised, touch_overlap_m)) & at_goal
+            hits.update(o for o in near | deep if o != oid)
         out[oid] = hits
     return out
 
@@ -90,6 +103,11 @@ def _release_hits(
     release = goal.as_matrix()
     release[2, 3] += cfg.release_height_m
     at_release = release_margins_of(margins, cfg)
+    touching, overlapping = scene.touching(
+        shape, goal, at_release.held_object, margins.held_touch, supports
+    )
+    if overlapping:  # its goal is in a neighbour: no order helps
+        return None
     q_seed = arm.joint_positions()
     hits: set[int] = set()
     for site in cup_sites(shape, arm.spec.tool.cup_radius_m):
@@ -102,7 +120,12 @@ def _release_hits(
             tool = Pose.from_matrix(release @ T_object_tool)
             for q in arm.ik_solutions(tool, q_seed, accept=accept):
                 reason = scene.check(
-                    arm_index, q, held=held, margins=at_release, held_ignore_objects=supports
+                    arm_index,
+                    q,
+                    held=held,
+                    margins=at_release,
+                    held_ignore_objects=supports,
+                    held_touch_objects=touching,
                 )
                 if reason is None:
                     return None
@@ -152,6 +175,57 @@ def release_blockers(
             found |= alone
         if found:
             out[oid] = found
+    return out
+
+
+CONTACT_TIE_WEIGHT = 0.1
+"""In :func:`contact_order`, the weight of the coordinate across the arm's direction: a row
+square to that direction is still built from one end."""
+
+
+def contact_order(
+    scene: PlanningScene,
+    shapes: Mapping[int, str],
+    goals: Mapping[int, Pose],
+    supports: Mapping[int, tuple[int, ...]],
+    gap_m: float,
+    base_xy: Sequence[float],
+) -> dict[int, set[int]]:
+    """For every object, the neighbours it touches at its goal (within ``gap_m``, neither
+    resting on the other) that come *after* it: nearer the arm's base at ``base_xy`` along
+    the direction from the base to their group of touching blocks (ties broken across it), so
+    that every group is built from its far end. In the form of the blockers of
+    :func:`place_first` (``out[B] ∋ A``: A goes after B). Leaves the scene's objects at their
+    goals: the caller re-syncs the scene."""
+    scene.sync_objects(shapes, goals)
+    related = {(a, b) for a, below in supports.items() for b in below}
+    touch: dict[int, set[int]] = {oid: set() for oid in goals}
+    for oid, goal in goals.items():
+        for other in scene.near_objects(shapes[oid], goal, gap_m):
+            apart = (oid, other) not in related and (other, oid) not in related
+            if other != oid and other in goals and apart:
+                touch[oid].add(other)
+                touch[other].add(oid)
+    base = np.asarray(base_xy, dtype=np.float64)[:2]
+    out: dict[int, set[int]] = {}
+    seen: set[int] = set()
+    for start in sorted(goals):
+        if start in seen or not touch[start]:
+            continue
+        group = {start} | _transitive({k: sorted(v) for k, v in touch.items()}, start)
+        seen |= group
+        centre = np.mean([goals[o].position_array[:2] for o in group], axis=0)
+        along = centre - base
+        along /= max(float(np.linalg.norm(along)), 1e-9)
+        across = np.array([-along[1], along[0]])
+        key = {
+            o: float((goals[o].position_array[:2] - base) @ (along + CONTACT_TIE_WEIGHT * across))
+            for o in group
+        }
+        for a in sorted(group):
+            later = {b for b in touch[a] if key[b] < key[a]}
+            if later:
+                out[a] = later
     return out
 
 

@@ -182,17 +182,16 @@ class PickPlaceMixin:
             if not out.success or not grip.holding():
                 return dropped("transport", out)
             near = translated(tool_release, [0.0, 0.0, cfg.slow_zone_m])
-            for target, speed in (
-                (near, cfg.descend_speed_m_s),
-                (tool_release, cfg.contact_speed_m_s),
-            ):
-                out = yield from self._move(
-                    i, linear_trajectory(arm, arm.joint_positions(), target, speed), lowered
-                )
-                if not out.success or not grip.holding():
-                    return dropped("lower", out)
-                if out.stopped_early:
-                    break
+            out = yield from self._move(
+                i,
+                linear_trajectory(arm, arm.joint_positions(), near, cfg.descend_speed_m_s),
+                lowered,
+            )
+            if not out.success or not grip.holding():
+                return dropped("lower", out)
+            out = yield from self._set_down(i, tool_release, lost)
+            if not out.success or not grip.holding():
+                return dropped("lower", out)
             yield from wait(arm, 0.15)
             if not grip.check_grip():
                 return fail("grip lost before release", picked=True, lost=True)
@@ -230,6 +229,31 @@ class PickPlaceMixin:
         if not out.success:
             self.events.append(f"arm {i}: retreat after placing object {oid}: {out.reason}")
         return LegOutcome(True, True, False, "placed")
+
+    def _set_down(self, i: int, tool_release: Pose, lost) -> Generator[None, None, MotionOutcome]:
+        """The force-limited final descent of a place, from where the tool is: slowly down
+        past the planned release until what the held block touches pushes it up
+        (``LegConfig.place_stop_load_n``: it sets down on its supports), at most
+        ``place_overshoot_m`` below the goal. A neighbour it slides past does not stop it; the
+        cup's force-limited hold gives way if the arm presses on."""
+        arm, grip, cfg = self.arms[i], self.vacuums[i], self.cfg.leg
+
+        def set_down() -> bool:
+            return lost() or grip.held_body_load_n() >= cfg.place_stop_load_n
+
+        below = cfg.release_height_m + cfg.place_overshoot_m
+        line = linear_trajectory(
+            arm,
+            arm.joint_positions(),
+            translated(tool_release, [0.0, 0.0, -below]),
+            cfg.contact_speed_m_s,
+        )
+        if isinstance(line, str):  # no straight line that far down: to the planned release
+            line = linear_trajectory(
+                arm, arm.joint_positions(), tool_release, cfg.contact_speed_m_s
+            )
+        out = yield from self._move(i, line, set_down)
+        return out
 
     def _shorter_approach(
         self, arm: UR5eArm, tool_grasp: Pose, normal: np.ndarray, speed: float, why: str

@@ -40,7 +40,10 @@ class Margins:
     table; ``arm_table``: the other links to the table; ``held_object``: the held object to other
     objects; ``held_table``: the held object to the table; ``held_arm``: the held object to its
     own arm's links other than the cup and tube (a cup turned sideways can swing a long block
-    into the wrist); ``arm_arm``: between two arms (and what they hold).
+    into the wrist); ``arm_arm``: between two arms (and what they hold); ``held_touch``: how
+    deep the held object may reach into a neighbour it is meant to touch at its goal (its
+    ``held_touch_objects``: faces designed 0–1 mm apart; the slack of settled and estimated
+    poses), more is an overlap.
     """
 
     arm_object: float = 0.004
@@ -50,6 +53,7 @@ class Margins:
     held_table: float = 0.002
     held_arm: float = 0.004
     arm_arm: float = 0.04
+    held_touch: float = 0.0005
 
 
 @dataclass(frozen=True)
@@ -182,6 +186,17 @@ class PlanningScene:
         ``depth_m`` (touching neighbours and supports do not count)."""
         return [oid for oid, d in self._probe(shape, pose, 0.0).items() if d < -depth_m]
 
+    def touching(
+        self, shape: str, pose: Pose, gap_m: float, overlap_m: float, exclude: Iterable[int] = ()
+    ) -> tuple[list[int], list[int]]:
+        """The neighbours a ``shape`` at ``pose`` (a goal) touches — within ``gap_m`` of it,
+        ``exclude`` left out — and, among them, those it overlaps by more than ``overlap_m``
+        (a goal in a neighbour, not beside it)."""
+        skip = set(exclude)
+        near = {o: d for o, d in self._probe(shape, pose, gap_m).items() if o not in skip}
+        touch = sorted(o for o, d in near.items() if d < gap_m)
+        return touch, [o for o in touch if near[o] < -overlap_m]
+
     def near_objects(self, shape: str, pose: Pose, distance_m: float) -> list[int]:
         """Objects of the scene that a ``shape`` at ``pose`` would come within ``distance_m``
         of (touching and penetrating ones included)."""
@@ -253,13 +268,16 @@ class PlanningScene:
         ignore_objects: Iterable[int] = (),
         tool_ignore_objects: Iterable[int] = (),
         held_ignore_objects: Iterable[int] = (),
+        held_touch_objects: Iterable[int] = (),
         margins: Margins | None = None,
         check_other_arms: bool = False,
     ) -> str | None:
         """``None`` when arm ``arm`` at ``q_rad`` (holding ``held``) keeps every margin, else
         a short reason. ``tool_ignore_objects``: objects the cup may touch (the one being
         gripped); ``held_ignore_objects``: objects the held one may touch (its supports, at a
-        release pose). Other arms are only checked with ``check_other_arms`` (at their
+        release pose); ``held_touch_objects``: objects the held one may touch but not overlap
+        by more than ``margins.held_touch`` (the neighbours it is meant to touch at its goal,
+        :meth:`touching`). Other arms are only checked with ``check_other_arms`` (at their
         :meth:`set_arm` configuration); moving arms are kept apart by the executor's
         time-indexed reservations instead."""
         m = margins if margins is not None else Margins()
@@ -269,6 +287,7 @@ class PlanningScene:
         ignore = set(ignore_objects)
         tool_ignore = set(tool_ignore_objects)
         held_ignore = set(held_ignore_objects)
+        held_touch = set(held_touch_objects)
         for pt in self._near(body, self.table_id, max(m.arm_table, m.tool_table)):
             link = pt[3]
             if link < 1:  # base and shoulder stand on the table
@@ -283,11 +302,13 @@ class PlanningScene:
                 if oid in tool_ignore and pt[3] in self.tool_links:
                     continue
                 return f"arm link {pt[3]} hits object {oid} ({1000 * pt[8]:.1f} mm)"
-            if (
-                held_body is not None
-                and oid not in held_ignore
-                and self._near(held_body, obj, m.held_object)
-            ):
+            if held_body is None or oid in held_ignore:
+                continue
+            if oid in held_touch:
+                depth = min((pt[8] for pt in self._near(held_body, obj, 0.0)), default=0.0)
+                if depth < -m.held_touch:
+                    return f"held object overlaps object {oid} ({-1000 * depth:.1f} mm)"
+            elif self._near(held_body, obj, m.held_object):
                 return f"held object hits object {oid}"
         for box in self.occupied_bodies:
             if self._near(body, box, m.arm_object):

@@ -92,6 +92,11 @@ class SimVacuum:
         """The wrist's contact signal while holding: the held block touches something."""
         return self._gripper.held_body_in_contact()
 
+    def held_body_load_n(self) -> float:
+        """The wrist's force reading while holding: the upward force (N) on the held block
+        from what it touches (it sets down on something)."""
+        return self._gripper.held_body_load_n()
+
 
 @dataclass
 class _ContactLog:

@@ -254,6 +254,21 @@ class SuctionGripper:
                 return True
         return False
 
+    def held_body_load_n(self) -> float:
+        """The upward force (N) on the held body from what it touches (last step's contacts:
+        the vertical part of their normal forces), as a wrist force/torque sensor reads the
+        weight taken off the cup when the block sets down. A neighbour it only slides past
+        beside it pushes sideways and adds nothing."""
+        if self._body_id is None:
+            return 0.0
+        load = 0.0
+        for point in p.getContactPoints(bodyA=self._body_id, physicsClientId=self.client_id):
+            if point[2] != self.arm.body_id and point[8] <= self.config.contact_distance_m:
+                # point[7]: the normal on the other body, towards the held one; point[9]: the
+                # normal force (N).
+                load += float(point[9]) * float(point[7][2])
+        return load
+
     # ---------------------------------------------------------------- actions
 
     def activate(self) -> ActivationResult:
