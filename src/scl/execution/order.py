@@ -33,6 +33,7 @@ from scl.core.geometry import Pose
 from scl.execution.grasps import cup_sites
 from scl.execution.legs import LegConfig, release_margins_of, upright
 from scl.execution.planning_scene import Held, Margins, PlanningScene
+from scl.objects.catalog import get_class
 from scl.sim.robot.arm import UR5eArm
 
 RELEASE_PSI_RAD = tuple(k * np.pi / 6 for k in range(12))
@@ -178,6 +179,10 @@ def release_blockers(
     return out
 
 
+SIDE_BY_SIDE_M = 0.005
+"""In :func:`contact_order`, two touching blocks stand side by side (face to face) when their
+heights overlap by more than this; an edge touching an edge diagonally does not count."""
+
 CONTACT_TIE_WEIGHT = 0.1
 """In :func:`contact_order`, the weight of the coordinate across the arm's direction: a row
 square to that direction is still built from one end."""
@@ -191,19 +196,26 @@ def contact_order(
     gap_m: float,
     base_xy: Sequence[float],
 ) -> dict[int, set[int]]:
-    """For every object, the neighbours it touches at its goal (within ``gap_m``, neither
-    resting on the other) that come *after* it: nearer the arm's base at ``base_xy`` along
-    the direction from the base to their group of touching blocks (ties broken across it), so
-    that every group is built from its far end. In the form of the blockers of
+    """For every object, the neighbours it touches at its goal side by side (within
+    ``gap_m``, heights overlapping, neither resting on the other) that come *after* it:
+    nearer the arm's base at ``base_xy`` along the direction from the base to their group of
+    touching blocks (ties broken across it), so that every group is built from its far end. In the form of the blockers of
     :func:`place_first` (``out[B] ∋ A``: A goes after B). Leaves the scene's objects at their
     goals: the caller re-syncs the scene."""
     scene.sync_objects(shapes, goals)
     related = {(a, b) for a, below in supports.items() for b in below}
+    z_span = {}
+    for oid, goal in goals.items():
+        z = goal.transform_points(get_class(shapes[oid]).mesh.vertices)[:, 2]
+        z_span[oid] = (float(z.min()), float(z.max()))
     touch: dict[int, set[int]] = {oid: set() for oid in goals}
     for oid, goal in goals.items():
         for other in scene.near_objects(shapes[oid], goal, gap_m):
+            if other == oid or other not in goals:
+                continue
             apart = (oid, other) not in related and (other, oid) not in related
-            if other != oid and other in goals and apart:
+            (a0, a1), (b0, b1) = z_span[oid], z_span[other]
+            if apart and min(a1, b1) - max(a0, b0) > SIDE_BY_SIDE_M:
                 touch[oid].add(other)
                 touch[other].add(oid)
     base = np.asarray(base_xy, dtype=np.float64)[:2]

@@ -122,6 +122,9 @@ class PlanningScene:
         body = p.loadURDF(
             str(urdf_path(shape)), basePosition=_HIDDEN, useFixedBase=True, physicsClientId=cid
         )
+        # The blocks' true shape, as the simulated world has them (PyBullet pads a cylinder by
+        # a 1 mm collision margin otherwise: two cylinders side by side would overlap by 2 mm).
+        p.changeDynamics(body, -1, collisionMargin=0.0, physicsClientId=cid)
         info = p.getDynamicsInfo(body, -1, physicsClientId=cid)
         return body, Pose.from_arrays(info[3], info[4]).as_matrix()
 

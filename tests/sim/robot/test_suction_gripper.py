@@ -143,3 +143,38 @@ def test_too_heavy_a_body_drifts_and_the_grip_is_reported_lost(
     assert not gripper.holding()
     assert body_pose(client, heavy).position[2] < HALF + 0.01
     assert np.isfinite(lift.sim_time_s)
+
+
+def test_the_load_reading_rises_when_the_held_box_sets_down_not_beside_a_neighbour(
+    client, arm, gripper, make_box, step
+) -> None:
+    """The wrist's load (:meth:`SuctionGripper.held_body_load_n`, the force-limited final
+    descent's stop signal) stays near zero while the held box slides down past a neighbour
+    touching it (the contact signal fires there), and rises once it sets down on the
+    table."""
+    box = make_box((HALF, HALF, HALF), (*SPOT, HALF))
+    neighbour = make_box((HALF, HALF, HALF), (SPOT[0] + 2 * HALF, SPOT[1], HALF))
+    step(30)
+    put_tool(arm, *SPOT, 2 * HALF + 0.02)
+    descend_until_contact(arm, gripper, 2 * HALF - 0.005)
+    assert gripper.activate().success
+    x, y, z = arm.tool_pose().position
+    assert arm.move_linear(Pose.from_arrays([x, y, z + 0.005], tool_down_quat(0.0)), 0.02).success
+    step(10)
+    assert gripper.held_body_load_n() < 0.01  # lifted off the table: nothing pushes it up
+    beside: list[tuple[bool, float]] = []
+
+    def set_down() -> bool:
+        load = gripper.held_body_load_n()
+        if body_pose(client, box).position[2] > HALF + 0.0008:
+            beside.append((gripper.held_body_in_contact(), load))
+        return load >= 0.05
+
+    result = arm.move_linear(
+        Pose.from_arrays([x, y, z - 0.004], tool_down_quat(0.0)), 0.01, stop_condition=set_down
+    )
+    assert result.success and result.stopped_early
+    assert body_pose(client, box).position[2] == pytest.approx(HALF, abs=5e-4)
+    assert beside and max(load for _, load in beside) < 0.05
+    assert any(touching for touching, _ in beside)  # the neighbour was touched on the way
+    assert body_pose(client, neighbour).position[0] == pytest.approx(SPOT[0] + 2 * HALF, abs=1e-3)
