@@ -199,9 +199,9 @@ def contact_order(
     """For every object, the neighbours it touches at its goal side by side (within
     ``gap_m``, heights overlapping, neither resting on the other) that come *after* it:
     nearer the arm's base at ``base_xy`` along the direction from the base to their group of
-    touching blocks (ties broken across it), so that every group is built from its far end. In the form of the blockers of
-    :func:`place_first` (``out[B] ∋ A``: A goes after B). Leaves the scene's objects at their
-    goals: the caller re-syncs the scene."""
+    touching blocks (ties broken across it), so that every group is built from its far end.
+    In the form of the blockers of :func:`place_first` (``out[B] ∋ A``: A goes after B).
+    Leaves the scene's objects at their goals: the caller re-syncs the scene."""
     scene.sync_objects(shapes, goals)
     related = {(a, b) for a, below in supports.items() for b in below}
     z_span = {}
