@@ -229,6 +229,11 @@ class ExecutorConfig:
     release_order: bool = True
     """Within that layer, also place an object before the neighbours that would block every
     release of it (:func:`~scl.execution.order.release_blockers`)."""
+    contact_clearance_m: float = 0.0005
+    """A block whose goal has a face nearer than this to a placed neighbour's (a row's next
+    block, designed 0–1 mm from it) is set down that far from it instead — moved at most this
+    much, away from it — so that it slides down past the neighbour's face without scraping it
+    (``0``: at the goal itself)."""
     contact_order: bool = True
     """Within that layer, and after the two above, build blocks meant to touch from the far
     end of their group towards the arm (:func:`~scl.execution.order.contact_order`)."""

@@ -629,6 +629,26 @@ class Episode(PickPlaceMixin, TwoArmMixin, RecoveryMixin):
         shift *= min(1.0, self.cfg.follow_supports_max_m / size)
         return translated(goal, [shift[0], shift[1], 0.0])
 
+    def _beside_neighbours(self, oid: int, goal: Pose, supports: tuple[int, ...]) -> Pose:
+        """``goal`` moved away from the placed neighbours it touches to
+        ``ExecutorConfig.contact_clearance_m`` (their believed poses; supports and what is
+        not placed yet do not count)."""
+        gap = self.cfg.contact_clearance_m
+        if gap <= 0:
+            return goal
+        placed = [
+            o
+            for o, st in self.status.items()
+            if st == "placed" and o != oid and o not in supports and o in self.belief
+        ]
+        if not placed:
+            return goal
+        self._sync_scene(0, ghosts=False)
+        shift = self.scene.away_from(self.shapes[oid], goal, placed, gap)
+        if not np.any(shift):
+            return goal
+        return translated(goal, [float(shift[0]), float(shift[1]), 0.0])
+
     def _on_table(self, oid: int) -> bool:
         return lowest_z(self.shapes[oid], self.belief[oid]) < 0.004
 
@@ -691,7 +711,7 @@ class Episode(PickPlaceMixin, TwoArmMixin, RecoveryMixin):
         oid = task.object_id
         goal = exact = task.goal
         if task.kind != "clear":
-            exact = self._noisy(task.goal)
+            exact = self._beside_neighbours(oid, self._noisy(task.goal), task.supports)
             goal = self._following_supports(exact, task.supports)
         finder = (self.last_resort_finders if oid in self.last_resort else self.finders)[i]
 

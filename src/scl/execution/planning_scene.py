@@ -200,6 +200,47 @@ class PlanningScene:
         touch = sorted(o for o, d in near.items() if d < gap_m)
         return touch, [o for o in touch if near[o] < -overlap_m]
 
+    def away_from(
+        self, shape: str, pose: Pose, objects: Iterable[int], gap_m: float, iterations: int = 3
+    ) -> FloatArray:
+        """The horizontal offset (world x, y; m) that moves a ``shape`` at ``pose`` until its
+        faces beside ``objects`` are ``gap_m`` from theirs (zero where they are that far
+        already; contacts above or below it do not count), at most ``gap_m`` long."""
+        key = (-1, shape)
+        if key not in self._held_bodies:
+            body, T_oc = self._load(shape)
+            self._held_bodies[key] = body
+            self._held_com[shape] = T_oc
+        body = self._held_bodies[key]
+        targets = [self.object_bodies[o] for o in objects if o in self.object_bodies]
+        offset = np.zeros(2)
+        try:
+            for _ in range(iterations):
+                T = pose.as_matrix()
+                T[:2, 3] += offset
+                self._put(body, self._held_com[shape], T)
+                step = np.zeros(2)
+                for obj in targets:
+                    points = self._near(body, obj, gap_m)
+                    if not points:
+                        continue
+                    nearest = min(points, key=lambda pt: pt[8])
+                    # pt[7]: the normal on the neighbour, towards the shape.
+                    side = np.asarray(nearest[7][:2], dtype=np.float64)
+                    if np.linalg.norm(side) < 0.7:  # a support or a block above: not beside
+                        continue
+                    step += (gap_m - nearest[8]) * side / np.linalg.norm(side)
+                if not np.any(step):
+                    break
+                offset = offset + step
+                if np.linalg.norm(offset) > gap_m:
+                    offset *= gap_m / np.linalg.norm(offset)
+        finally:
+            p.resetBasePositionAndOrientation(
+                body, _HIDDEN, (0, 0, 0, 1), physicsClientId=self.client_id
+            )
+        return offset
+
     def near_objects(self, shape: str, pose: Pose, distance_m: float) -> list[int]:
         """Objects of the scene that a ``shape`` at ``pose`` would come within ``distance_m``
         of (touching and penetrating ones included)."""
