@@ -40,18 +40,22 @@ WIDTH_PX, HEIGHT_PX = 480, 360
 
 
 def close_view(centre_xyz: np.ndarray, yaw_rad: float) -> CameraView:
-    """A camera 0.42 m from ``centre_xyz``, 30° down, looking across the structure's length
-    (its x axis at ``yaw_rad``) from the side nearer the table's −y edge."""
+    """A camera about 0.47 m from ``centre_xyz``, 30° down, looking across the structure's
+    length (its x axis at ``yaw_rad``) 35° obliquely, from the side nearer the table's −y
+    edge."""
     across = np.array([-math.sin(yaw_rad), math.cos(yaw_rad), 0.0])
     if across[1] > 0:
         across = -across
-    eye = centre_xyz + 0.36 * across + np.array([0.0, 0.0, 0.21])
+    along = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
+    side = math.cos(math.radians(35)) * across + math.sin(math.radians(35)) * along
+    look = centre_xyz + np.array([0.0, 0.0, 0.01])
+    eye = look + 0.40 * side + np.array([0.0, 0.0, 0.24])
     return CameraView(
         name="figure",
         width=WIDTH_PX,
         height=HEIGHT_PX,
-        K=intrinsics_from_fov(WIDTH_PX, HEIGHT_PX, 32.0),
-        T_world_camera=look_at(eye, centre_xyz, (0.0, 0.0, 1.0)),
+        K=intrinsics_from_fov(WIDTH_PX, HEIGHT_PX, 34.0),
+        T_world_camera=look_at(eye, look, (0.0, 0.0, 1.0)),
     )
 
 

@@ -196,9 +196,9 @@ def test_the_contact_order_leaves_supports_and_far_blocks_alone() -> None:
 
 @pytest.mark.slow
 def test_the_oracle_builds_a_row_of_touching_cubes() -> None:
-    """Three cubes in a row, faces 0.3–0.8 mm apart, and a fourth on top bridging two of them:
-    the robot builds it (before issue 20 the second cube's release was refused, 'held object
-    hits object 0'), row first from its far end, each final descent stopped by the load."""
+    """Three cubes in a row, faces 0.3–0.8 mm apart, and a cuboid on two of them: the robot
+    builds it, the row from its far end (the release checks before issue 20 kept the held
+    block 1.5 mm from every neighbour, which these gaps do not leave)."""
     gaps = (0.0003, 0.0008)
     xs = [0.0, CUBE_M + gaps[0], 2 * CUBE_M + gaps[0] + gaps[1]]
     targets = [obj(k, "cube", (x, 0.0, 0.015)) for k, x in enumerate(xs)]
