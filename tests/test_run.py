@@ -104,3 +104,18 @@ def test_evaluate_reports_the_contract_summary(capsys):
     assert rc == 0
     held_out = json.loads(capsys.readouterr().out)
     assert held_out["split"] == "heldout"
+
+
+def test_evaluate_runs_the_robot_on_compact_structures(capsys):
+    """``--family compact`` (issue 20): the scenes come from the compact generator, and the
+    summary says so; a range the family cannot build is refused before any work."""
+    rc = main(["evaluate", "--planner", "oracle", "--family", "compact", "--num-scenes", "1",
+               "--objects", "3-4", "--levels", "2", "--seed", "0", "--json"])  # fmt: skip
+    assert rc == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["family"] == "compact" and len(s["episodes"]) == 1
+    assert s["episodes"][0]["objects"] in (3, 4)
+    with pytest.raises(SystemExit) as refused:
+        main(["evaluate", "--planner", "oracle", "--family", "nonsense", "--num-scenes", "1",
+              "--seed", "0"])  # fmt: skip
+    assert refused.value.code == 2
