@@ -469,11 +469,14 @@ def evaluate_planner(
     address: str | None = None,
     max_attempts: int = 3,
     timing: dict | None = None,
+    family: str = "algorithm1",
 ) -> dict:
     """The paper's metrics (CONTRACT.md §5b, §7) of ``planner`` over ``num_scenes`` generated
     scene pairs of the seed stream ``split`` (``test``: development; ``heldout``: the stream
     reported figures come from): plan (from renders for ``scl``), execute with the simulated
-    robot, score. With ``out``, every episode is recorded there as it ends and a rerun resumes
+    robot, score. ``family``: the structure generator
+    (:func:`scl.scenes.compact.make_generator`: ``algorithm1``, ``compact`` or ``mixed``). With
+    ``out``, every episode is recorded there as it ends and a rerun resumes
     (:mod:`scl.evaluation.records`; without it, in a temporary folder). ``in_hand``:
     ``ExecutorConfig.in_hand_pose``.
 
@@ -496,9 +499,14 @@ def evaluate_planner(
     )
     from scl.evaluation.episodes import EpisodeTask
     from scl.evaluation.records import EpisodeRecords
+    from scl.scenes.compact import check_family
 
     if planner not in PLANNERS:
         raise RunInputError(f"unknown planner {planner!r} (available: {', '.join(PLANNERS)})")
+    try:
+        check_family(family, objects, levels)
+    except ValueError as exc:
+        raise RunInputError(f"--family {family}: {exc}") from None
     problem = backend_problem(backend, address)
     if problem is not None:
         raise RunInputError(problem)
@@ -517,7 +525,10 @@ def evaluate_planner(
         "wall_budget_s": wall_budget_s,
         "weights": str(weights) if weights is not None else None,
     }
-    if in_hand != "estimated":  # absent: estimated (folders written before the option resume)
+    # Absent when at their defaults, so that folders written before these options resume.
+    if family != "algorithm1":
+        settings["family"] = family
+    if in_hand != "estimated":
         settings["in_hand_pose"] = in_hand
     scratch = tempfile.TemporaryDirectory(prefix="scl-evaluate-") if out is None else None
     try:
@@ -537,6 +548,7 @@ def evaluate_planner(
             str(weights) if weights is not None else None,
             wall_budget_s,
             executor=(("in_hand_pose", in_hand),) if in_hand != "estimated" else (),
+            family=family,
         )
         spec = BackendSpec(backend, workers, address, max_attempts, FaultHook.from_environment())
         failed: list[tuple[int, str]] = []
@@ -661,6 +673,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         workers=args.workers,
         backend=args.backend,
         address=args.address,
+        family=args.family,
     )
     if args.json:
         print(json.dumps(summary, indent=1, allow_nan=False))
@@ -720,7 +733,9 @@ def add_sensing_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def add_run_parsers(sub) -> None:
-    """Register ``plan`` and ``run``."""
+    """Register ``plan``, ``run`` and ``evaluate``."""
+    from scl.cli import add_family_argument
+
     for name, help_text in (
         ("plan", "perceive a target (and initial) scene and write plan.json"),
         ("run", "plan and execute with the simulated robot; write result.json"),
@@ -759,6 +774,7 @@ def add_run_parsers(sub) -> None:
         help="seed stream: test (development, the default) or heldout (for reported figures; "
         "never debug on it, docs/held-out.md)",
     )
+    add_family_argument(e)
     e.add_argument("--robots", type=int, choices=(1, 2), default=1)
     e.add_argument("--closed-loop", action="store_true", help="re-observe with the cameras")
     add_in_hand_argument(e)

@@ -37,6 +37,8 @@ class EpisodeTask:
     wall_budget_s: float | None = None
     executor: tuple[tuple[str, Any], ...] = ()
     """:class:`~scl.execution.executor.ExecutorConfig` fields to change (ablations)."""
+    family: str = "algorithm1"
+    """The structure generator (:func:`scl.scenes.compact.make_generator`)."""
     record_crashes: bool = False
     """An episode that raises becomes a row with ``error`` and ``traceback`` (a finding of a
     benchmark) instead of failing its shard (which is then retried)."""
@@ -49,14 +51,14 @@ class EpisodeTask:
         import torch
 
         from scl.pipeline import MethodModels
-        from scl.scenes.generator import GeneratorConfig, StructureGenerator
+        from scl.scenes.compact import make_generator
 
         threads = torch.get_num_threads()
         torch.set_num_threads(1)
         models = None
         if self.planner == "scl" or self.closed_loop:
             models = MethodModels.load(Path(self.weights) if self.weights else None)
-        gen = StructureGenerator(GeneratorConfig(objects=self.objects, levels=self.levels))
+        gen = make_generator(self.family, self.objects, self.levels)
         return gen, models, threads
 
     def run(self, state: tuple[Any, Any, int], items: tuple[int, ...]) -> list[dict]:

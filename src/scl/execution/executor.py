@@ -65,6 +65,7 @@ from scl.execution.config import (
 from scl.execution.hardware import Arm, Cell
 from scl.execution.legs import (
     check_trajectory,
+    release_margins_of,
 )
 from scl.execution.motion import (
     Trajectory,
@@ -72,7 +73,7 @@ from scl.execution.motion import (
     wait,
 )
 from scl.execution.observer import Observer
-from scl.execution.order import descent_blockers, place_first, release_blockers
+from scl.execution.order import contact_order, descent_blockers, place_first, release_blockers
 from scl.execution.pick_place import PickPlaceMixin
 from scl.execution.planning_scene import Held, PlanningScene
 from scl.execution.recovery import Discrepancy, RecoveryMixin
@@ -258,7 +259,11 @@ class Episode(PickPlaceMixin, TwoArmMixin, RecoveryMixin):
         self._final_places = 0
         self._looked_since_work = False
         blockers = (
-            descent_blockers(self.scene, self.shapes, self.goal) if cfg.place_first_layer else {}
+            descent_blockers(
+                self.scene, self.shapes, self.goal, touch_overlap_m=cfg.margins.held_touch
+            )
+            if cfg.place_first_layer
+            else {}
         )
         if cfg.place_first_layer and cfg.release_order:
             released = release_blockers(
@@ -267,6 +272,16 @@ class Episode(PickPlaceMixin, TwoArmMixin, RecoveryMixin):
             for oid, found in released.items():
                 blockers.setdefault(oid, set()).update(found)
         self.place_first = place_first(blockers, self.supports)
+        if cfg.place_first_layer and cfg.contact_order:
+            ordered = {
+                oid: (*self.supports.get(oid, ()), *self.place_first.get(oid, ()))
+                for oid in self.goal
+            }
+            touch_gap = release_margins_of(cfg.margins, cfg.leg).held_object
+            base_xy = self.arms[0].base_pose.position_array[:2] if len(self.arms) == 1 else (0, 0)
+            rows = contact_order(self.scene, self.shapes, self.goal, ordered, touch_gap, base_xy)
+            for oid, before in place_first(rows, ordered).items():
+                self.place_first[oid] = tuple(sorted({*self.place_first.get(oid, ()), *before}))
         """Object → objects to place before it (it would block their descent or every release
         of theirs)."""
         self.scene.sync_objects(self.shapes, self.belief)
@@ -612,6 +627,26 @@ class Episode(PickPlaceMixin, TwoArmMixin, RecoveryMixin):
         shift *= min(1.0, self.cfg.follow_supports_max_m / size)
         return translated(goal, [shift[0], shift[1], 0.0])
 
+    def _beside_neighbours(self, oid: int, goal: Pose, supports: tuple[int, ...]) -> Pose:
+        """``goal`` moved away from the placed neighbours it touches to
+        ``ExecutorConfig.contact_clearance_m`` (their believed poses; supports and what is
+        not placed yet do not count)."""
+        gap = self.cfg.contact_clearance_m
+        if gap <= 0:
+            return goal
+        placed = [
+            o
+            for o, st in self.status.items()
+            if st == "placed" and o != oid and o not in supports and o in self.belief
+        ]
+        if not placed:
+            return goal
+        self._sync_scene(0, ghosts=False)
+        shift = self.scene.away_from(self.shapes[oid], goal, placed, gap)
+        if not np.any(shift):
+            return goal
+        return translated(goal, [float(shift[0]), float(shift[1]), 0.0])
+
     def _on_table(self, oid: int) -> bool:
         return lowest_z(self.shapes[oid], self.belief[oid]) < 0.004
 
@@ -674,7 +709,7 @@ class Episode(PickPlaceMixin, TwoArmMixin, RecoveryMixin):
         oid = task.object_id
         goal = exact = task.goal
         if task.kind != "clear":
-            exact = self._noisy(task.goal)
+            exact = self._beside_neighbours(oid, self._noisy(task.goal), task.supports)
             goal = self._following_supports(exact, task.supports)
         finder = (self.last_resort_finders if oid in self.last_resort else self.finders)[i]
 
