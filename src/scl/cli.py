@@ -264,6 +264,11 @@ def check_before_work(args: argparse.Namespace) -> None:
                 check_family(args.family, args.objects, args.levels)
             except ValueError as exc:
                 raise OutputError(f"--family {args.family}: {exc}") from None
+    check = getattr(args, "check", None)
+    if callable(check):
+        problem = check(args)
+        if problem is not None:
+            raise OutputError(problem)
     check_outputs(args)
 
 

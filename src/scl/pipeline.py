@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -37,17 +38,21 @@ from scl.perception.inventory import inventory_proposals
 from scl.perception.occupancy import OccupancyConfig, occupied_columns
 from scl.perception.pipeline import (
     DetectedObject,
+    OracleMode,
     PerceptionConfig,
     PerceptionModels,
     PerceptionResult,
     perceive_detailed,
     refit_as,
 )
-from scl.planning.features import detection_centroids
+from scl.planning.baselines import MLPSelector
+from scl.planning.graph import DependencyGraph
 from scl.planning.plan import Plan, obstacle_entries
-from scl.planning.planner import DependencyPredictor, plan_from_graph
+from scl.planning.planner import DependencyPredictor
+from scl.planning.registry import PlannerUnavailableError, PlanRequest, plan_perceived
 
 DEPENDENCY_FILE = "dependency.safetensors"
+MLP_FILE = "mlp_baseline.safetensors"
 TABLE_SNAP_M = 0.007
 """A block whose estimated lowest point lies within this of the table (z = 0) rests on it:
 half the thinnest block's 15 mm, so no block resting on another comes this low."""
@@ -103,6 +108,9 @@ class MethodModels:
 
     perception: PerceptionModels
     predictor: DependencyPredictor
+    mlp: MLPSelector | None = None
+    """The MLP baseline's selection network (``None`` where the folder has none: only the
+    ``mlp`` planner needs it)."""
 
     @staticmethod
     def load(folder: str | Path | None = None, device: str | torch.device = "cpu") -> MethodModels:
@@ -112,7 +120,9 @@ class MethodModels:
         path = base / DEPENDENCY_FILE
         if not path.exists():
             raise PerceptionError(f"{path}: missing model weights")
-        return MethodModels(perception, DependencyPredictor.load(path, str(device)))
+        mlp_path = base / MLP_FILE
+        mlp = MLPSelector.load(mlp_path, str(device)) if mlp_path.exists() else None
+        return MethodModels(perception, DependencyPredictor.load(path, str(device)), mlp)
 
 
 @dataclass(frozen=True)
@@ -131,25 +141,55 @@ class MethodOutcome:
 
 
 def _perceive(
-    obs: Observation, models: PerceptionModels, config: PerceptionConfig | None
+    obs: Observation,
+    models: PerceptionModels,
+    config: PerceptionConfig | None,
+    oracle: OracleMode = "none",
 ) -> PerceptionResult:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
-        return perceive_detailed(obs, models, config)
+        return perceive_detailed(obs, models, config, oracle=oracle)
 
 
-def plan_from_observations(
+@dataclass(frozen=True)
+class FrontEnd:
+    """What every perceiving planner starts from: both scenes perceived, the target's classes
+    reconciled with the inventory, and the correspondence (``timing_s``: ``perception``,
+    ``correspondence``)."""
+
+    target_perception: PerceptionResult
+    initial_perception: PerceptionResult
+    targets: list[DetectedObject]
+    initials: list[DetectedObject]
+    matching: Matching
+    timing_s: dict[str, float]
+
+
+def perceive_front_end(
     target_observation: Observation,
     initial_observation: Observation,
     models: MethodModels,
     config: PerceptionConfig | None = None,
-    repair: bool = True,
-) -> MethodOutcome:
-    """Perceive both scenes and plan (see the module docstring). Target objects with no initial
-    partner of their class are left out of the plan (``plan.extra["unmatched_targets"]``)."""
+    *,
+    oracle: OracleMode = "none",
+    adjust: Callable[[str, PerceptionResult], PerceptionResult] | None = None,
+    perceived: tuple[PerceptionResult, PerceptionResult] | None = None,
+) -> FrontEnd:
+    """Perceive both scenes, reconcile the target's classes with the inventory, pair the
+    objects (see the module docstring). ``oracle`` and ``adjust`` are for ablations wired in
+    by the world side of an evaluation: ``oracle="masks"`` segments with the simulator's masks
+    that came with rendered observations; ``adjust(which, result)`` (``which``: ``"target"`` or
+    ``"initial"``) replaces a perception result before the rest. ``perceived``: the two
+    perception results of these observations, already computed (with ``oracle``), to reuse."""
     t0 = time.perf_counter()
-    target_result = _perceive(target_observation, models.perception, config)
-    initial_result = _perceive(initial_observation, models.perception, config)
+    if perceived is None:
+        target_result = _perceive(target_observation, models.perception, config, oracle)
+        initial_result = _perceive(initial_observation, models.perception, config, oracle)
+    else:
+        target_result, initial_result = perceived
+    if adjust is not None:
+        target_result = adjust("target", target_result)
+        initial_result = adjust("initial", initial_result)
     initials = initial_result.objects
     targets = classes_from_inventory(target_result, initials, config)
     for name, found, obs in (
@@ -169,19 +209,47 @@ def plan_from_observations(
         [PosedObject(d.class_index, d.pose) for d in initials],
     )
     t2 = time.perf_counter()
-    centroids, embeddings = detection_centroids(targets)
-    x = models.predictor.node_features(centroids, embeddings)
-    graph = models.predictor.graph(x, list(range(len(targets))), repair)
-    t3 = time.perf_counter()
-    plan = plan_from_graph(
-        graph,
-        {k: plan_pose(d.class_index, d.pose) for k, d in enumerate(targets)},
-        {k: plan_pose(d.class_index, d.pose) for k, d in enumerate(initials)},
-        matching.initial_for_target(),
-        planner="scl",
-        skip_unmatched=True,
+    timing = {"perception": t1 - t0, "correspondence": t2 - t1}
+    return FrontEnd(target_result, initial_result, targets, initials, matching, timing)
+
+
+def plan_from_front_end(
+    front: FrontEnd,
+    models: MethodModels,
+    planner: str = "scl",
+    *,
+    graph: DependencyGraph | None = None,
+    seed: int = 0,
+    repair: bool = True,
+) -> MethodOutcome:
+    """The plan of ``planner`` (:data:`scl.planning.registry.PERCEIVING_PLANNERS`) from the
+    shared front end, with the blocks it does not move as obstacles and the space no detected
+    block explains as occupied. ``graph``: a dependency graph over the target ids to use
+    instead of the learned one (the graph-oracle ablation, from the world side); ``seed``: the
+    random planner's."""
+    targets, initials = front.targets, front.initials
+    t2 = time.perf_counter()
+    request = PlanRequest(
+        targets=targets,
+        initial_classes={k: d.class_index for k, d in enumerate(initials)},
+        target_poses={k: plan_pose(d.class_index, d.pose) for k, d in enumerate(targets)},
+        initial_poses={k: plan_pose(d.class_index, d.pose) for k, d in enumerate(initials)},
+        correspondence=front.matching.initial_for_target(),
         shapes={k: SHAPE_NAMES[d.class_index] for k, d in enumerate(targets)},
     )
+    try:
+        plan = plan_perceived(
+            planner,
+            request,
+            predictor=models.predictor,
+            mlp=models.mlp,
+            graph=graph,
+            seed=seed,
+            repair=repair,
+        )
+    except PlannerUnavailableError as exc:
+        raise PerceptionError(f"planner {planner}: {exc}") from None
+    t3 = time.perf_counter()
     moved = {s.initial_object for s in plan.steps}
     seen = {
         k: (SHAPE_NAMES[d.class_index], plan_pose(d.class_index, d.pose))
@@ -189,7 +257,7 @@ def plan_from_observations(
         if k not in moved
     }
     occupied = occupied_columns(
-        initial_result.cloud.points_world, [(d.class_index, d.pose) for d in initials]
+        front.initial_perception.cloud.points_world, [(d.class_index, d.pose) for d in initials]
     )
     extra = {
         **plan.extra,
@@ -199,13 +267,32 @@ def plan_from_observations(
             "columns": [c.to_list() for c in occupied],
         },
     }
-    plan = replace(plan, extra=extra)
     t4 = time.perf_counter()
-    timing = {
-        "perception": t1 - t0,
-        "correspondence": t2 - t1,
-        "graph": t3 - t2,
-        "planning": t4 - t3,
-    }
-    plan = replace(plan, timing_s=timing)
-    return MethodOutcome(plan, targets, initials, matching, timing, target_result, initial_result)
+    timing = {**front.timing_s, "graph": t3 - t2, "planning": t4 - t3}
+    plan = replace(plan, extra=extra, timing_s=timing)
+    return MethodOutcome(
+        plan,
+        targets,
+        initials,
+        front.matching,
+        timing,
+        front.target_perception,
+        front.initial_perception,
+    )
+
+
+def plan_from_observations(
+    target_observation: Observation,
+    initial_observation: Observation,
+    models: MethodModels,
+    config: PerceptionConfig | None = None,
+    repair: bool = True,
+    planner: str = "scl",
+    seed: int = 0,
+) -> MethodOutcome:
+    """Perceive both scenes and plan (see the module docstring) with ``planner`` (default the
+    learned method; the baselines start from the same front end). Target objects with no
+    initial partner of their class are left out of the plan
+    (``plan.extra["unmatched_targets"]``)."""
+    front = perceive_front_end(target_observation, initial_observation, models, config)
+    return plan_from_front_end(front, models, planner, seed=seed, repair=repair)

@@ -7,8 +7,17 @@ simulated images). Planners:
 
 - ``scl`` — the learned method (:mod:`scl.pipeline`): perception, correspondence, GATv2
   dependency graph, plan;
+- ``mlp``, ``classical-random``, ``classical-iterative`` — the paper's baselines, and
+  ``geometric`` — a dependency graph read off the estimated poses and the meshes, no learning:
+  the same perception, inventory and correspondence as ``scl``, another way of ordering the
+  steps (:mod:`scl.planning.registry`);
 - ``oracle`` — the ground-truth graph, correspondence and poses of the scene files (an upper
   bound: what the robot layer achieves when everything before it is right).
+
+Ablations of ``scl evaluate`` replace one stage of ``scl`` by its oracle (``--oracle
+segmentation|poses|graph``, wired in here, on the world side, which has the scene) or switch
+the executor's own "place first" order off (``--no-place-first``); ``--experiment`` runs the
+paper's tables (:mod:`scl.evaluation.experiments`).
 """
 
 from __future__ import annotations
@@ -35,7 +44,11 @@ if TYPE_CHECKING:
     from scl.execution.result import EpisodeResult
     from scl.planning.plan import Plan
 
-PLANNERS = ("scl", "oracle")
+PLANNERS = ("scl", "mlp", "classical-random", "classical-iterative", "geometric", "oracle")
+"""Every planner (:data:`scl.planning.registry.PLANNERS`, kept here as a literal so that the
+command line's parser does not load torch)."""
+ABLATION_ORACLES = ("none", "segmentation", "poses", "graph")
+"""``scl evaluate --oracle``: the stage of ``scl`` replaced by the truth (world side)."""
 
 
 class RunInputError(SclError):
@@ -210,7 +223,9 @@ def make_plan(
     models = MethodModels.load(weights)
     assert target.observation is not None and initial.observation is not None
     _say(progress, "perceiving both scenes, predicting the dependency graph, planning")
-    outcome = plan_from_observations(target.observation, initial.observation, models)
+    outcome = plan_from_observations(
+        target.observation, initial.observation, models, planner=planner, seed=seed
+    )
     unmatched = [
         f"target detection {k}: no initial detection of its class; not planned"
         for k in outcome.plan.extra.get("unmatched_targets", [])
@@ -394,6 +409,8 @@ class EpisodeSpec:
     colors: str = "random"
     robots: int = 1
     closed_loop: bool = False
+    oracle: str = "none"
+    """Ablation: the stage of ``scl`` replaced by the truth (:data:`ABLATION_ORACLES`)."""
 
 
 def evaluate_episode(
@@ -403,15 +420,19 @@ def evaluate_episode(
     *,
     wall_budget_s: float | None = None,
     executor: dict | None = None,
+    front_cache: dict | None = None,
 ) -> dict:
     """Generate, plan, execute and score one episode; its row of the evaluation. ``gen``: a
     :class:`~scl.scenes.generator.StructureGenerator` with the scenes' settings; ``models``:
-    :class:`~scl.pipeline.MethodModels` (needed by ``scl`` and the closed loop);
-    ``executor``: :class:`~scl.execution.executor.ExecutorConfig` fields to change (ablations)."""
+    :class:`~scl.pipeline.MethodModels` (needed by the perceiving planners and the closed
+    loop); ``executor``: :class:`~scl.execution.executor.ExecutorConfig` fields to change
+    (ablations); ``front_cache``: a dict shared by the planners of one experiment, so that
+    each scene is rendered and perceived once for all of them (perception is deterministic:
+    the same images and seeds give the same front end)."""
     from scl.data.seeds import scene_seed
     from scl.execution.executor import ExecutionError
     from scl.execution.gt_plan import ground_truth_plan
-    from scl.pipeline import plan_from_observations
+    from scl.perception.errors import PerceptionError
     from scl.scenes.initial import generate_initial_layout
 
     seed, split, i = spec.seed, spec.split, spec.index
@@ -419,14 +440,16 @@ def evaluate_episode(
     initial = generate_initial_layout(target, scene_seed(seed, split, i, "layout"))
     sensing = Sensing(spec.sensors, spec.colors, scene_seed(seed, split, i, "sensing"))
     t0 = time.perf_counter()
-    if spec.planner == "scl":
-        obs_t = render_scene(target, scene_seed(seed, split, i, "noise-target"), sensing)
-        obs_i = render_scene(initial, scene_seed(seed, split, i, "noise-initial"), sensing)
-        t0 = time.perf_counter()
-        plan = plan_from_observations(obs_t, obs_i, models).plan
+    if spec.planner != "oracle":
+        try:
+            plan = perceived_plan(spec, gen, target, initial, sensing, models, front_cache)
+        except PerceptionError as exc:  # a planner that cannot plan this scene fails it
+            row = _episode_row(i, len(target.objects), 0, time.perf_counter() - t0, None)
+            return {**row, "failure": f"no plan: {exc}"}
+        planning_s = float(sum(plan.timing_s.values()))  # the first perception's, if cached
     else:
         plan = ground_truth_plan(target, initial)
-    planning_s = time.perf_counter() - t0
+        planning_s = time.perf_counter() - t0
     try:
         done = build(
             plan,
@@ -442,8 +465,67 @@ def evaluate_episode(
         )
     except ExecutionError as exc:  # a plan the robot refuses is a failed episode
         row = _episode_row(i, len(target.objects), len(plan.steps), planning_s, None)
-        return {**row, "failure": f"plan refused: {exc}"}
-    return _episode_row(i, len(target.objects), len(plan.steps), planning_s, done.result)
+        return {**row, **_planning_steps(plan), "failure": f"plan refused: {exc}"}
+    row = _episode_row(i, len(target.objects), len(plan.steps), planning_s, done.result)
+    return {**row, **_planning_steps(plan)}
+
+
+def _planning_steps(plan: Plan) -> dict:
+    """The paper's planning steps of a plan: its steps, and for the classical planners every
+    stability check, passed or failed (:mod:`scl.planning.baselines`)."""
+    return {"planning_steps": int(plan.extra.get("planning_steps", len(plan.steps)))}
+
+
+def perceived_plan(
+    spec: EpisodeSpec,
+    gen,
+    target: SceneSpec,
+    initial: SceneSpec,
+    sensing: Sensing,
+    models,
+    front_cache: dict | None = None,
+) -> Plan:
+    """The plan of a perceiving planner from the episode's renders, with the ablation's oracle
+    (``spec.oracle``) wired in here, on the world side: ``segmentation`` segments with the
+    renders' instance masks, ``poses`` gives every detection the class and pose of the object
+    most of its points come from, ``graph`` plans from the true dependencies between the
+    detections' objects (:mod:`scl.evaluation.ablations`). ``front_cache``: see
+    :func:`evaluate_episode`; its ``timing_s`` are those of the first perception."""
+    from scl.data.seeds import scene_seed
+    from scl.evaluation import ablations
+    from scl.pipeline import perceive_front_end, plan_from_front_end
+
+    seed, split, i = spec.seed, spec.split, spec.index
+
+    if spec.oracle not in ABLATION_ORACLES:
+        raise RunInputError(f"unknown oracle {spec.oracle!r} (available: {ABLATION_ORACLES})")
+    if spec.oracle != "none" and spec.planner != "scl":
+        raise RunInputError(f"--oracle {spec.oracle} ablates the scl planner, not {spec.planner}")
+    adjust = None
+    if spec.oracle == "poses":
+        adjust = ablations.true_poses_adjuster(target, initial)
+    oracle = "masks" if spec.oracle == "segmentation" else "none"
+    cfg = gen.config
+    key = (seed, split, i, spec.sensors, spec.colors, cfg.objects, cfg.levels, oracle)
+    cached = front_cache.get(key) if front_cache is not None else None
+    if cached is None:
+        obs_t = render_scene(target, scene_seed(seed, split, i, "noise-target"), sensing)
+        obs_i = render_scene(initial, scene_seed(seed, split, i, "noise-initial"), sensing)
+        front = perceive_front_end(obs_t, obs_i, models, oracle=oracle, adjust=adjust)
+        if front_cache is not None:
+            raw = (front.target_perception, front.initial_perception)
+            seconds = front.timing_s["perception"]
+            front_cache[key] = (obs_t, obs_i, raw if adjust is None else None, seconds)
+    else:
+        obs_t, obs_i, raw, seconds = cached
+        front = perceive_front_end(
+            obs_t, obs_i, models, oracle=oracle, adjust=adjust, perceived=raw
+        )
+        if raw is not None:  # the reused perception's time, as if it ran again
+            front.timing_s["perception"] += seconds
+    graph = ablations.true_graph(front.targets, target) if spec.oracle == "graph" else None
+    seed = scene_seed(spec.seed, spec.split, spec.index, "planner")
+    return plan_from_front_end(front, models, spec.planner, graph=graph, seed=seed).plan
 
 
 def evaluate_planner(
@@ -462,12 +544,17 @@ def evaluate_planner(
     sensors: str = "realistic",
     colors: str = "random",
     out: str | Path | None = None,
+    oracle: str = "none",
+    place_first: bool = True,
+    front_cache: dict | None = None,
 ) -> dict:
     """The paper's metrics (CONTRACT.md §5b, §7) of ``planner`` over ``num_scenes`` generated
     scene pairs of the seed stream ``split`` (``test``: development; ``heldout``: the stream
     reported figures come from): plan (from renders for ``scl``), execute with the simulated
     robot, score. With ``out``, every episode is recorded there as it ends and a rerun resumes
-    (:mod:`scl.evaluation.records`)."""
+    (:mod:`scl.evaluation.records`). Ablations: ``oracle`` (:data:`ABLATION_ORACLES`, ``scl``
+    only) and ``place_first=False`` (the executor's own geometric order off). ``front_cache``:
+    shared by the rows of an experiment (:func:`evaluate_episode`)."""
 
     from scl.evaluation.records import EpisodeRecords
     from scl.pipeline import MethodModels
@@ -475,6 +562,12 @@ def evaluate_planner(
 
     if planner not in PLANNERS:
         raise RunInputError(f"unknown planner {planner!r} (available: {', '.join(PLANNERS)})")
+    if oracle not in ABLATION_ORACLES or (oracle != "none" and planner != "scl"):
+        raise RunInputError(f"--oracle {oracle} ablates the scl planner (not {planner})")
+    ablation = {} if oracle == "none" and place_first else {"oracle": oracle}
+    if not place_first:
+        ablation["place_first"] = False
+    executor = None if place_first else {"place_first_layer": False}
     settings = {
         "format": "scl.evaluation/1",
         "planner": planner,
@@ -489,11 +582,18 @@ def evaluate_planner(
         "closed_loop": closed_loop,
         "wall_budget_s": wall_budget_s,
         "weights": str(weights) if weights is not None else None,
+        **ablation,
     }
     records = EpisodeRecords(out, settings) if out is not None else None
     done = records.done() if records is not None else {}
     todo = [i for i in range(num_scenes) if i not in done]
-    models = MethodModels.load(weights) if todo and (planner == "scl" or closed_loop) else None
+    needs_models = planner != "oracle" or closed_loop
+    models = MethodModels.load(weights) if todo and needs_models else None
+    if models is not None and planner == "mlp" and models.mlp is None:
+        raise RunInputError(
+            "the mlp planner needs mlp_baseline.safetensors in the weights folder "
+            "(`scl train mlp-baseline`, docs/training.md)"
+        )
     bar = None
     if progress:
         from tqdm import tqdm
@@ -508,8 +608,17 @@ def evaluate_planner(
     try:
         with StructureGenerator(GeneratorConfig(objects=objects, levels=levels)) as gen:
             for i in todo:
-                episode = EpisodeSpec(planner, seed, split, i, sensors, colors, robots, closed_loop)
-                row = evaluate_episode(gen, episode, models, wall_budget_s=wall_budget_s)
+                episode = EpisodeSpec(
+                    planner, seed, split, i, sensors, colors, robots, closed_loop, oracle
+                )
+                row = evaluate_episode(
+                    gen,
+                    episode,
+                    models,
+                    wall_budget_s=wall_budget_s,
+                    executor=executor,
+                    front_cache=front_cache,
+                )
                 done[i] = row
                 if records is not None:
                     records.append(row)
@@ -535,6 +644,9 @@ def summarize_episodes(rows: list[dict]) -> dict:
         "success_rate": float(np.mean([r["success"] for r in rows])),
         "completion_rate": float(np.mean([r["completion"] for r in rows])),
         "steps_per_object": mean_std([r["steps_per_object"] for r in rows]),
+        "planning_steps_per_object": mean_std(
+            [r.get("planning_steps", r["planned"]) / max(1, r["objects"]) for r in rows]
+        ),
         "position_error": mean_std(flat("position_error")),
         "orientation_error": mean_std(flat("orientation_error")),
         "orientation_error_sym": mean_std(flat("orientation_error_sym")),
@@ -569,9 +681,33 @@ def _episode_row(
     }
 
 
+def evaluate_problem(args: argparse.Namespace) -> str | None:
+    """Why ``scl evaluate``'s options do not go together (checked before any work)."""
+    if args.experiment is not None:
+        if args.out is None:
+            return "--experiment needs --out DIR (one folder per row, resumable)"
+        given = [
+            flag
+            for flag, on in (
+                ("--planner", args.planner is not None),
+                ("--oracle", args.oracle != "none"),
+                ("--no-place-first", args.no_place_first),
+            )
+            if on
+        ]
+        if given:
+            return f"--experiment sets each row's planner and ablation; drop {', '.join(given)}"
+        return None
+    if args.oracle != "none" and (args.planner or "scl") != "scl":
+        return f"--oracle {args.oracle} ablates the scl planner, not {args.planner}"
+    return None
+
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    if args.experiment is not None:
+        return cmd_experiment(args)
     summary = evaluate_planner(
-        args.planner,
+        args.planner or "scl",
         args.num_scenes,
         args.objects,
         args.levels,
@@ -585,6 +721,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         sensors=args.sensors,
         colors=args.colors,
         out=args.out,
+        oracle=args.oracle,
+        place_first=not args.no_place_first,
     )
     if args.json:
         print(json.dumps(summary, indent=1, allow_nan=False))
@@ -598,6 +736,40 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         f"{summary['planning_time_s']['mean']:.2f} s"
         + (f"; episodes and summary in {args.out}" if args.out else "")
     )
+    return 0
+
+
+def cmd_experiment(args: argparse.Namespace) -> int:
+    """``scl evaluate --experiment NAME --out DIR``: every row of the experiment
+    (:mod:`scl.evaluation.experiments`), then its table and plot."""
+    from scl.evaluation.experiments import run_experiment
+
+    settings = {
+        "num_scenes": args.num_scenes,
+        "seed": args.seed,
+        "split": args.split,
+        "robots": args.robots,
+        "closed_loop": args.closed_loop,
+        "weights": args.weights,
+        "wall_budget_s": args.wall_budget,
+        "sensors": args.sensors,
+        "colors": args.colors,
+    }
+    cache: dict = {}
+    results = {}
+    for name in dict.fromkeys(args.experiment):  # each once, in the order given
+        result = run_experiment(name, args.out, evaluate_planner, settings, not args.json, cache)
+        results[name] = result
+        if args.json:
+            continue
+        for row in result["rows"]:
+            print(
+                f"{name} {row['row']}: success {row['successes']}/{row['episodes']}, completion "
+                f"{_number(row['completion_rate'], '.4f')}"
+            )
+        print(f"{name}: {Path(args.out) / name}.md, {Path(args.out) / name}.png")
+    if args.json:
+        print(json.dumps(results, indent=1, allow_nan=False))
     return 0
 
 
@@ -657,7 +829,30 @@ def add_run_parsers(sub) -> None:
         p.set_defaults(func=cmd_plan if name == "plan" else cmd_run, outputs={"out": Output()})
 
     e = sub.add_parser("evaluate", help="the paper's metrics of a planner over generated scenes")
-    e.add_argument("--planner", choices=PLANNERS, default="scl")
+    e.add_argument("--planner", choices=PLANNERS, default=None, help="default scl")
+    e.add_argument(
+        "--oracle",
+        choices=ABLATION_ORACLES,
+        default="none",
+        help="ablation of scl: replace one stage by the truth (segmentation: the simulator's "
+        "masks; poses: true classes and poses of the detections; graph: true dependencies)",
+    )
+    e.add_argument(
+        "--no-place-first",
+        action="store_true",
+        help="ablation: switch off the executor's own geometric place-first order",
+    )
+    from scl.evaluation.experiments import EXPERIMENTS
+
+    e.add_argument(
+        "--experiment",
+        choices=tuple(EXPERIMENTS),
+        nargs="+",
+        default=None,
+        help="run paper experiments' rows into --out DIR/<row>/ and write DIR/<name>.md|json|png "
+        "(table1: the planners at 8-10 objects; ablations; objects: 8-10 ... 20-24; levels: "
+        "1-5); the rows set their own planner, ranges and ablation",
+    )
     e.add_argument("--num-scenes", type=positive_int, required=True)
     add_range_arguments(e)
     e.add_argument("--seed", type=base_seed, required=True)
@@ -685,6 +880,7 @@ def add_run_parsers(sub) -> None:
     e.add_argument("--json", action="store_true", help="print only the summary JSON")
     e.set_defaults(
         func=cmd_evaluate,
+        check=evaluate_problem,
         outputs={"out": Output("folder")},
         resumable=lambda args: args.out is not None,
     )

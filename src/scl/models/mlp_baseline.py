@@ -20,11 +20,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import Tensor, nn
 from torch_geometric.utils import to_dense_batch
 
-__all__ = ["MLPSelectionBaseline", "MLPSelectionBaselineConfig", "pad_node_features"]
+__all__ = [
+    "MLPSelectionBaseline",
+    "MLPSelectionBaselineConfig",
+    "pad_node_features",
+    "selection_slots",
+]
 
 
 def pad_node_features(
@@ -51,6 +57,25 @@ def pad_node_features(
         dense = torch.cat([dense, dense.new_zeros(dense.size(0), pad, dense.size(2))], 1)
         mask = torch.cat([mask, mask.new_zeros(mask.size(0), pad)], 1)
     return dense, mask
+
+
+def selection_slots(
+    centroids_m: np.ndarray, embeddings: np.ndarray, encoder: nn.Module, max_objects: int = 10
+) -> tuple[Tensor, Tensor]:
+    """One scene's node features ``[b(centroid) || embedding]`` in ``max_objects`` zero-padded
+    slots, and the slot mask: the input of one side (current or target) of the baseline, the
+    same in training and in planning. A scene with more objects raises ``ValueError``."""
+    c = np.asarray(centroids_m, np.float64).reshape(-1, 3)
+    n = c.shape[0]
+    if n > max_objects:
+        raise ValueError(f"a scene has {n} objects, more than {max_objects}")
+    emb = torch.from_numpy(np.asarray(embeddings, np.float32).reshape(n, -1))
+    slots = torch.zeros(max_objects, 511)
+    mask = torch.zeros(max_objects, dtype=torch.bool)
+    if n:
+        slots[:n] = torch.cat([encoder(torch.from_numpy(c)).float(), emb], 1)
+        mask[:n] = True
+    return slots, mask
 
 
 @dataclass(frozen=True)

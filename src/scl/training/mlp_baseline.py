@@ -38,7 +38,11 @@ import torch
 from torch.nn import functional
 
 from scl.models.io import save_model
-from scl.models.mlp_baseline import MLPSelectionBaseline, MLPSelectionBaselineConfig
+from scl.models.mlp_baseline import (
+    MLPSelectionBaseline,
+    MLPSelectionBaselineConfig,
+    selection_slots,
+)
 from scl.models.posenc import PositionalEncoder
 from scl.planning.graph import graph_from_edges
 from scl.training.graph_data import SceneGraph
@@ -127,10 +131,8 @@ def _features(
     choice = torch.zeros(b, dtype=torch.long)
     for k, s in enumerate(samples):
         n = len(s.valid)
-        emb = torch.from_numpy(np.asarray(s.embeddings, np.float32))
-        cur[k, :n] = torch.cat([encoder(torch.from_numpy(s.current).double()).float(), emb], 1)
-        tgt[k, :n] = torch.cat([encoder(torch.from_numpy(s.target).double()).float(), emb], 1)
-        mask[k, :n] = True
+        cur[k], mask[k] = selection_slots(s.current, s.embeddings, encoder, max_objects)
+        tgt[k], _ = selection_slots(s.target, s.embeddings, encoder, max_objects)
         valid[k, :n] = torch.from_numpy(s.valid)
         choice[k] = s.choice
     return cur, tgt, mask, valid, choice
