@@ -104,3 +104,36 @@ def test_evaluate_reports_the_contract_summary(capsys):
     assert rc == 0
     held_out = json.loads(capsys.readouterr().out)
     assert held_out["split"] == "heldout"
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--experiment", "table1"], "--experiment needs --out"),
+        (["--experiment", "table1", "--planner", "mlp", "--out", "OUT"], "drop --planner"),
+        (["--experiment", "levels", "--no-place-first", "--out", "OUT"], "drop --no-place-first"),
+        (["--planner", "mlp", "--oracle", "graph"], "ablates the scl planner"),
+    ],
+)
+def test_evaluate_refuses_ablations_and_experiments_that_do_not_go_together(
+    argv, message, tmp_path, capsys
+):
+    argv = [str(tmp_path / "out") if a == "OUT" else a for a in argv]
+    rc = main(["evaluate", "--num-scenes", "1", "--seed", "0", *argv])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and message in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.slow
+def test_a_classical_plan_is_executed_by_the_robot(capsys):
+    rc = main(["evaluate", "--planner", "classical-iterative", "--num-scenes", "1", "--objects",
+               "3-4", "--levels", "2", "--seed", "0", "--sensors", "ideal", "--json"])  # fmt: skip
+    assert rc == 0
+    s = json.loads(capsys.readouterr().out)
+    (episode,) = s["episodes"]
+    assert s["planner"] == "classical-iterative"
+    assert episode["planned"] >= 1 and episode["planning_steps"] >= episode["planned"]
+    assert episode["planning_steps"] <= 2 * episode["objects"]  # the 2N budget
+    assert episode["steps_per_object"] > 0  # real picks and places were executed
+    assert s["planning_steps_per_object"]["mean"] >= episode["planned"] / episode["objects"]

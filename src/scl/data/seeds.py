@@ -22,6 +22,7 @@ PURPOSES: dict[str, int] = {
     "noise-initial": 4,
     "observer": 5,
     "sensing": 6,
+    "planner": 7,
 }
 """Purposes of a scene's seeds; new ones are appended, so existing seeds never change."""
 

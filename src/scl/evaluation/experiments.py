@@ -7,8 +7,9 @@ settings in several experiments share their folder (``scl`` at 8–10 objects an
 row of all four), and the planners of one command share each scene's rendering and perception
 (``front_cache`` of :func:`scl.run.evaluate_episode`). After the rows, ``OUT/<name>.json`` and
 ``OUT/<name>.md`` hold the table — success with its 95 % Wilson interval, completion with its
-95 % normal interval, steps, errors — beside the paper's numbers, and ``OUT/<name>.png`` plots
-success and completion (against objects or levels for those two experiments).
+95 % normal interval clipped to [0, 1], steps, errors — beside the paper's numbers, and
+``OUT/<name>.png`` plots success and completion (against objects or levels for those two
+experiments).
 
 - ``table1``: the planners at 8–10 objects, 3 levels (the paper's Table 1, plus ``geometric``
   and ``oracle``);
@@ -141,6 +142,8 @@ class RowFigures:
     def to_dict(self) -> dict[str, Any]:
         lo, hi = wilson_interval(self.successes, self.episodes)
         c_lo, c_hi = mean_interval(self.completion)
+        if not math.isnan(c_lo):  # a share: the normal interval clipped to [0, 1]
+            c_lo, c_hi = max(0.0, c_lo), min(1.0, c_hi)
         return {
             "row": self.row.name,
             "label": self.row.label,
