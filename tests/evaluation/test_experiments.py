@@ -45,6 +45,10 @@ def test_row_figures_count_steps_and_errors_over_successes_only():
     assert f["failures"] == {"budget": 1}
     table = experiment_table("table1", [f])
     assert "1/2 = 50.0" in table and "1.50 ± 0.00" in table
+    one = row_figures(row, eps[:1]).to_dict()  # one episode: no completion interval
+    assert one["completion_normal95"] == [None, None]
+    json.dumps(one, allow_nan=False)
+    assert "n/a" in experiment_table("table1", [one])
 
 
 def test_rows_of_like_settings_share_a_folder():

@@ -142,8 +142,12 @@ class RowFigures:
     def to_dict(self) -> dict[str, Any]:
         lo, hi = wilson_interval(self.successes, self.episodes)
         c_lo, c_hi = mean_interval(self.completion)
-        if not math.isnan(c_lo):  # a share: the normal interval clipped to [0, 1]
+        if math.isnan(c_lo):  # fewer than two episodes: no interval (JSON has no NaN)
+            c_lo = c_hi = None
+        else:  # a share: the normal interval clipped to [0, 1]
             c_lo, c_hi = max(0.0, c_lo), min(1.0, c_hi)
+        if math.isnan(lo):
+            lo = hi = None
         return {
             "row": self.row.name,
             "label": self.row.label,
@@ -254,7 +258,13 @@ def plot_experiment(name: str, figures: Sequence[dict[str, Any]], path: Path) ->
     ):
         ours = np.array([100 * (f[f"{key}_rate"] or 0.0) for f in rows])
         band = np.array(
-            [f["success_wilson95"] if key == "success" else f["completion_normal95"] for f in rows],
+            [
+                [
+                    np.nan if v is None else v
+                    for v in f[f"{key}_wilson95" if key == "success" else "completion_normal95"]
+                ]
+                for f in rows
+            ],
             dtype=float,
         )
         err = np.abs(100 * band.T - ours)
