@@ -280,6 +280,11 @@ def check_before_work(args: argparse.Namespace) -> None:
         problem = backend_problem(args.backend, args.address)
         if problem is not None:
             raise OutputError(problem)
+    check = getattr(args, "check", None)
+    if callable(check):
+        problem = check(args)
+        if problem is not None:
+            raise OutputError(problem)
     check_outputs(args)
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 import traceback
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +39,11 @@ class EpisodeTask:
     """:class:`~scl.execution.executor.ExecutorConfig` fields to change (ablations)."""
     family: str = "algorithm1"
     """The structure generator (:func:`scl.scenes.compact.make_generator`)."""
+    oracle: str = "none"
+    """Ablation: the stage of ``scl`` replaced by the truth (:data:`scl.run.ABLATION_ORACLES`)."""
+    front_cache: dict | None = field(default=None, compare=False, repr=False)
+    """Perception shared by the rows of an experiment (:func:`scl.run.evaluate_episode`); only
+    where the task runs in the driver's process."""
     record_crashes: bool = False
     """An episode that raises becomes a row with ``error`` and ``traceback`` (a finding of a
     benchmark) instead of failing its shard (which is then retried)."""
@@ -56,7 +61,7 @@ class EpisodeTask:
         threads = torch.get_num_threads()
         torch.set_num_threads(1)
         models = None
-        if self.planner == "scl" or self.closed_loop:
+        if self.planner != "oracle" or self.closed_loop:
             models = MethodModels.load(Path(self.weights) if self.weights else None)
         gen = make_generator(self.family, self.objects, self.levels)
         return gen, models, threads
@@ -79,6 +84,7 @@ class EpisodeTask:
             self.colors,
             self.robots,
             self.closed_loop,
+            self.oracle,
         )
         t0, cpu0 = time.perf_counter(), time.process_time()
         try:
@@ -88,6 +94,7 @@ class EpisodeTask:
                 models,
                 wall_budget_s=self.wall_budget_s,
                 executor=dict(self.executor) or None,
+                front_cache=self.front_cache,
             )
         except Exception as exc:
             if not self.record_crashes:

@@ -716,6 +716,11 @@ class MixedGenerator(WorldUser):
         self._algorithm1 = StructureGenerator(algorithm1, self.world)
         self._compact = CompactGenerator(compact, self.world)
 
+    @property
+    def config(self) -> tuple[GeneratorConfig, CompactConfig, float]:
+        """Both families' settings and the compact share (what decides its scenes)."""
+        return (self._algorithm1.config, self._compact.config, self.compact_share)
+
     def family_of(self, seed: int) -> str:
         """The family that generates ``seed``."""
         draw = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(_MIX_STREAM,)))
