@@ -9,6 +9,9 @@ import pytest
 from scl.core.geometry import Pose, quat_from_axis_angle, quat_multiply, yaw_quat
 from scl.core.scene import ObjectSpec, SceneSpec
 
+ARM_BASE = Pose.from_arrays([-0.5, 0.0, 0.0], tuple(float(v) for v in yaw_quat(math.pi)))
+"""The arm's base in the planning tests: at x = −0.5 m, facing the structure at the origin."""
+
 LYING_X = tuple(float(v) for v in quat_from_axis_angle([0.0, 1.0, 0.0], math.pi / 2))
 """A cuboid lying on its side (its long z axis along world x)."""
 
@@ -71,3 +74,27 @@ def roll_pair():
         [obj(0, "ccuboid", (0.0, 0.0, 0.015), on_plus_x)],
         [obj(0, "ccuboid", (0.0, 0.33, 0.015), on_minus_x)],
     )
+
+
+@pytest.fixture
+def arm_and_scene():
+    """A UR5e with the angled suction tool at :data:`ARM_BASE` (its own PyBullet client), posed
+    above the workspace, and an empty planning scene for it; both closed afterwards."""
+    import pybullet as p
+
+    from scl.execution.planning_scene import PlanningScene
+    from scl.robot.ur5e_model import ANGLED_SUCTION_TOOL, UR5eSpec
+    from scl.sim.robot.arm import UR5eArm
+
+    spec = UR5eSpec(tool=ANGLED_SUCTION_TOOL)
+    client = p.connect(p.DIRECT)
+    arm = UR5eArm(client, ARM_BASE, spec=spec)
+    scene = PlanningScene(spec, (ARM_BASE,))
+    q = arm.solve_ik(
+        Pose.from_arrays([-0.1, 0.0, 0.3], (1.0, 0.0, 0.0, 0.0)), arm.joint_positions()
+    )
+    assert q is not None
+    arm.set_joint_positions(q)
+    yield arm, scene
+    scene.close()
+    p.disconnect(physicsClientId=client)

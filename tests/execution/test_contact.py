@@ -4,13 +4,11 @@ meant to touch are built, and the force-limited final descent."""
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
 
 import numpy as np
-import pybullet as p
 import pytest
 
-from scl.core.geometry import Pose, yaw_quat
+from scl.core.geometry import Pose
 from scl.execution.executor import ExecutorConfig
 from scl.execution.grasps import cup_sites
 from scl.execution.gt_plan import ground_truth_plan
@@ -25,34 +23,17 @@ from scl.execution.legs import (
 )
 from scl.execution.order import contact_order, descent_blockers, place_first
 from scl.execution.planning_scene import Held, Margins, PlanningScene
-from scl.robot.ur5e_model import ANGLED_SUCTION_TOOL, UR5eSpec
+from scl.robot.ur5e_model import UR5eSpec
 from scl.sim.episode import execute_plan
 from scl.sim.robot.arm import UR5eArm
 
-from .conftest import obj, pair
+from .conftest import ARM_BASE, obj, pair
 
-BASE = Pose((-0.5, 0.0, 0.0), tuple(float(v) for v in yaw_quat(math.pi)))
 CUBE_M = 0.03
 
 
 def _at(x: float, y: float, z: float = 0.015) -> Pose:
     return Pose.from_arrays([x, y, z], [0, 0, 0, 1])
-
-
-@pytest.fixture
-def arm_and_scene() -> Iterator[tuple[UR5eArm, PlanningScene]]:
-    spec = UR5eSpec(tool=ANGLED_SUCTION_TOOL)
-    client = p.connect(p.DIRECT)
-    arm = UR5eArm(client, BASE, spec=spec)
-    scene = PlanningScene(spec, (BASE,))
-    q = arm.solve_ik(
-        Pose.from_arrays([-0.1, 0.0, 0.3], (1.0, 0.0, 0.0, 0.0)), arm.joint_positions()
-    )
-    assert q is not None
-    arm.set_joint_positions(q)
-    yield arm, scene
-    scene.close()
-    p.disconnect(physicsClientId=client)
 
 
 def _leg_beside(arm: UR5eArm, scene: PlanningScene, goal: Pose):
@@ -107,7 +88,7 @@ def test_a_release_into_a_neighbour_is_refused(arm_and_scene) -> None:
 def test_the_planning_scene_has_the_blocks_true_shape() -> None:
     """Two cylinders standing side by side touch; PyBullet's default collision margin would
     make them overlap by 2 mm in the shadow world, and refuse a release between them."""
-    scene = PlanningScene(UR5eSpec(), (BASE,))
+    scene = PlanningScene(UR5eSpec(), (ARM_BASE,))
     try:
         scene.sync_objects({1: "cylinder"}, {1: _at(0.0, 0.0, 0.03)})
         touch, overlap = scene.touching("cylinder", _at(0.0302, 0.0, 0.03), 0.0015, 0.0005)
@@ -119,7 +100,7 @@ def test_the_planning_scene_has_the_blocks_true_shape() -> None:
 
 
 def test_a_touching_neighbour_does_not_block_a_descent_but_an_overhang_does() -> None:
-    scene = PlanningScene(UR5eSpec(), (BASE,))
+    scene = PlanningScene(UR5eSpec(), (ARM_BASE,))
     try:
         shapes = {0: "cube", 1: "cube", 2: "cuboid"}
         goals = {0: _at(0.0, 0.0), 1: _at(0.0303, 0.0), 2: _at(0.0, 0.05, 0.10)}
@@ -134,7 +115,7 @@ def test_a_touching_neighbour_does_not_block_a_descent_but_an_overhang_does() ->
 
 def _order(goals: dict[int, Pose], supports=None) -> list[int]:
     """The build order the contact order gives (ties by id), as the executor would take it."""
-    scene = PlanningScene(UR5eSpec(), (BASE,))
+    scene = PlanningScene(UR5eSpec(), (ARM_BASE,))
     try:
         shapes = dict.fromkeys(goals, "cube")
         supports = supports or {o: () for o in goals}
@@ -184,7 +165,7 @@ def test_a_row_is_built_from_its_far_end_towards_the_arm() -> None:
 def test_the_contact_order_leaves_supports_and_far_blocks_alone() -> None:
     goals = {0: _at(0.0, 0.0), 1: _at(0.0, 0.0, 0.045), 2: _at(0.0305, 0.0), 3: _at(0.2, 0.0)}
     supports = {0: (), 1: (0,), 2: (), 3: ()}
-    scene = PlanningScene(UR5eSpec(), (BASE,))
+    scene = PlanningScene(UR5eSpec(), (ARM_BASE,))
     try:
         rows = contact_order(
             scene, dict.fromkeys(goals, "cube"), goals, supports, 0.0015, (-0.5, 0)

@@ -5,36 +5,18 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pybullet as p
 import pytest
 
 from scl.core.geometry import Pose, quat_from_axis_angle, quat_multiply, yaw_quat
 from scl.execution.legs import LegConfig
-from scl.execution.planning_scene import Margins, PlanningScene
+from scl.execution.planning_scene import Margins
 from scl.execution.push import PushConfig, PushPlan, plan_pushes, rests_on_a_face
-from scl.robot.ur5e_model import ANGLED_SUCTION_TOOL, UR5eSpec
-from scl.sim.robot.arm import UR5eArm
 
-BASE = Pose.from_arrays([-0.5, 0.0, 0.0], tuple(float(v) for v in yaw_quat(math.pi)))
+from .conftest import ARM_BASE
+
 NOTCH_UP = tuple(
     float(v) for v in quat_multiply(yaw_quat(0.3), quat_from_axis_angle([0, 1, 0], -math.pi / 2))
 )
-
-
-@pytest.fixture
-def arm_and_scene():
-    spec = UR5eSpec(tool=ANGLED_SUCTION_TOOL)
-    client = p.connect(p.DIRECT)
-    arm = UR5eArm(client, BASE, spec=spec)
-    scene = PlanningScene(spec, (BASE,))
-    q = arm.solve_ik(
-        Pose.from_arrays([-0.1, 0.0, 0.3], (1.0, 0.0, 0.0, 0.0)), arm.joint_positions()
-    )
-    assert q is not None
-    arm.set_joint_positions(q)
-    yield arm, scene
-    scene.close()
-    p.disconnect(client)
 
 
 def _pushes(arm, scene, poses: dict[int, Pose], shapes: dict[int, str]):
@@ -61,7 +43,7 @@ def test_a_lone_block_is_pushed_straight_at_the_base(arm_and_scene) -> None:
     candidates = _pushes(arm, scene, {0: block}, {0: "ccuboid"})
     first = candidates[0]
     assert isinstance(first, PushPlan), first
-    base_xy = BASE.position_array[:2]
+    base_xy = ARM_BASE.position_array[:2]
     after = float(np.linalg.norm(first.expected_pose.position_array[:2] - base_xy))
     assert after == pytest.approx(PushConfig().reach_after_m, abs=1e-6)
     # The cup starts behind the block's far side, low, and moves at the base.
@@ -83,7 +65,7 @@ def test_a_block_out_of_reach_is_pushed_only_towards_the_base(arm_and_scene) -> 
     candidates = _pushes(arm, scene, {0: block}, {0: "ccuboid"})
     config = PushConfig()
     assert len(candidates) == len(config.turns_rad) * len(config.fractions)
-    base_xy = BASE.position_array[:2]
+    base_xy = ARM_BASE.position_array[:2]
     before = float(np.linalg.norm(block.position_array[:2] - base_xy))
     for plan in (c for c in candidates if isinstance(c, PushPlan)):
         after = float(np.linalg.norm(plan.expected_pose.position_array[:2] - base_xy))
@@ -93,7 +75,7 @@ def test_a_block_out_of_reach_is_pushed_only_towards_the_base(arm_and_scene) -> 
 def test_a_neighbour_on_the_line_turns_the_push(arm_and_scene) -> None:
     arm, scene = arm_and_scene
     block = Pose.from_arrays([0.15, 0.35, 0.015], NOTCH_UP)
-    base_xy = BASE.position_array[:2]
+    base_xy = ARM_BASE.position_array[:2]
     toward = (base_xy - block.position_array[:2]) / np.linalg.norm(
         base_xy - block.position_array[:2]
     )
@@ -129,7 +111,7 @@ def test_a_block_walled_in_on_its_base_side_is_pushed_sideways_or_away(arm_and_s
     ``free_push_m`` sideways or away from the base instead."""
     arm, scene = arm_and_scene
     block = Pose.from_arrays([-0.05, 0.1, 0.015], (0.0, 0.0, 0.0, 1.0))
-    base_xy = BASE.position_array[:2]
+    base_xy = ARM_BASE.position_array[:2]
     toward = base_xy - block.position_array[:2]
     toward /= np.linalg.norm(toward)
     poses, shapes = {0: block}, {0: "cube"}
