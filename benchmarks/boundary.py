@@ -36,6 +36,11 @@ from scl.core.stats import mean_interval, wilson_interval
 
 SETTINGS = {
     "realistic-closed": {"sensors": "realistic", "closed_loop": True, "executor": {}},
+    "realistic-closed-perceive-every-look": {
+        "sensors": "realistic",
+        "closed_loop": True,
+        "executor": {"check_looks_first": False},
+    },
     "ideal-closed": {"sensors": "ideal", "closed_loop": True, "executor": {}},
     "realistic-open": {"sensors": "realistic", "closed_loop": False, "executor": {}},
     "ideal-open": {"sensors": "ideal", "closed_loop": False, "executor": {}},
@@ -53,7 +58,14 @@ SETTINGS = {
 OBJECTS, LEVELS = (8, 10), (3, 3)
 
 
-def episode_task(setting: str, seed: int, split: str, colors: str, weights: str | None):
+def episode_task(
+    setting: str,
+    seed: int,
+    split: str,
+    colors: str,
+    weights: str | None,
+    wall_budget_s: float | None = None,
+):
     """The episodes of one setting as shards (:class:`scl.evaluation.episodes.EpisodeTask`):
     the learned method, models loaded once per worker; a crash is recorded, not raised."""
     from scl.evaluation.episodes import EpisodeTask
@@ -70,7 +82,7 @@ def episode_task(setting: str, seed: int, split: str, colors: str, weights: str 
         1,
         spec["closed_loop"],
         weights,
-        None,
+        wall_budget_s,
         tuple(spec["executor"].items()),
         record_crashes=True,
     )
@@ -133,6 +145,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--backend", choices=("local", "ray"), default="local")
     parser.add_argument("--address", default=None, help="with --backend ray: a cluster")
     parser.add_argument("--weights", help="folder with the weights (default: shipped)")
+    parser.add_argument(
+        "--wall-budget", type=float, default=None, help="wall seconds per episode (default 1800)"
+    )
     parser.add_argument("--out", type=Path, default=Path("docs/results/boundary"))
     args = parser.parse_args(argv)
     command = portable_command("benchmarks/boundary.py", argv if argv is not None else sys.argv[1:])
@@ -148,7 +163,9 @@ def main(argv: list[str] | None = None) -> int:
         shards = make_shards(i for i in range(args.scenes) if i not in done)
         if not shards:
             continue
-        task = episode_task(setting, args.seed, args.split, args.colors, args.weights)
+        task = episode_task(
+            setting, args.seed, args.split, args.colors, args.weights, args.wall_budget
+        )
         with open_runner(backend, task, len(shards)) as runner:
             for outcome in runner.run(shards):
                 rows = outcome.result if outcome.ok else [

@@ -246,6 +246,8 @@ class BuildOutcome:
 
     result: EpisodeResult
     observations: int
+    looks_confirmed: int = 0
+    """Closed loop: looks whose images the rendered belief explained (no perception ran)."""
 
     @property
     def completion(self) -> float:
@@ -285,28 +287,35 @@ def build(
     from scl.sim.episode import execute_plan
 
     sensing = sensing if sensing is not None else Sensing(seed=seed)
+    config = replace(ExecutorConfig(arms=robots, closed_loop=closed_loop), **(executor or {}))
     observer = None
     if closed_loop:
-        from scl.execution.perception_observer import PerceptionObserver
+        from scl.execution.perception_observer import ObserverConfig, PerceptionObserver
 
         if perception is None:
             raise RunInputError("closed-loop execution needs the perception models")
-        observer = PerceptionObserver.for_plan(plan, perception)
-    config = replace(ExecutorConfig(arms=robots, closed_loop=closed_loop), **(executor or {}))
+        looks = ObserverConfig(check_first=config.check_looks_first)
+        observer = PerceptionObserver.for_plan(plan, perception, config=looks)
     if wall_budget_s is not None:
         config = replace(config, wall_budget_s=wall_budget_s)
-    result = execute_plan(
-        plan,
-        initial,
-        target,
-        config,
-        observer=observer,
-        sensors=sensing.preset(),
-        sensor_seed=sensing.seed,
-        appearance=sensing.appearance(),
-        recorder=recorder,
-    )
-    return BuildOutcome(result, observer.calls if observer is not None else 0)
+    try:
+        result = execute_plan(
+            plan,
+            initial,
+            target,
+            config,
+            observer=observer,
+            sensors=sensing.preset(),
+            sensor_seed=sensing.seed,
+            appearance=sensing.appearance(),
+            recorder=recorder,
+        )
+    finally:
+        if observer is not None:
+            observer.close()
+    if observer is None:
+        return BuildOutcome(result, 0)
+    return BuildOutcome(result, observer.calls, observer.confirmed)
 
 
 def _plan_of(args: argparse.Namespace):
@@ -468,7 +477,8 @@ def evaluate_episode(
         row = _episode_row(i, len(target.objects), len(plan.steps), planning_s, None)
         return {**row, **_planning_steps(plan), "failure": f"plan refused: {exc}"}
     row = _episode_row(i, len(target.objects), len(plan.steps), planning_s, done.result)
-    return {**row, **_planning_steps(plan)}
+    looks = {"looks": done.observations, "looks_confirmed": done.looks_confirmed}
+    return {**row, **_planning_steps(plan), **(looks if spec.closed_loop else {})}
 
 
 def _planning_steps(plan: Plan) -> dict:

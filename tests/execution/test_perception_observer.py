@@ -108,3 +108,19 @@ def test_a_second_look_with_nothing_moved_reuses_the_images(cell_with_arm, model
         cell.step()
     third = observer.observe(cell)
     assert observer.reused == 1 and third.observation is not first.observation
+
+
+def test_a_look_that_the_belief_explains_runs_no_perception(cell_with_arm):
+    cell, scene = cell_with_arm
+    tracks = {o.id: (o.class_index, o.pose) for o in scene.objects}
+    no_networks = PerceptionModels(None, None)  # perceiving would raise
+    observer = PerceptionObserver(
+        no_networks, tracks, ObserverConfig(rig_centers_xy=((0.0, 0.0),), resolution_px=256)
+    )
+    try:
+        sighting = observer.observe(cell)
+    finally:
+        observer.close()
+    assert sighting.source == "expected" and observer.confirmed == 1
+    assert sighting.poses == {oid: pose for oid, (_, pose) in tracks.items()}
+    assert len(observer.last_seen) >= len(tracks) - 1  # the arm may hide one block

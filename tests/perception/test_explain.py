@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from scl.core.scene import ObjectSpec, SceneSpec
-from scl.perception.explain import explain_inventory
+from scl.perception.explain import ExplainConfig, explain_inventory
 from scl.perception.fusion import fuse_observation
 from scl.perception.pipeline import (
     PerceptionConfig,
@@ -39,14 +39,17 @@ def _render_single_colour(scene: SceneSpec, seed: int = 3, colours: str = "singl
         world.close()
 
 
-def _perceived(obs, proposals: list[tuple[np.ndarray, int]]) -> PerceptionResult:
-    """A perception result whose detections are ``(point indices, class)`` fitted as given."""
+def _perceived(
+    obs, proposals: list[tuple[np.ndarray, int]], certainty: float = 0.99
+) -> PerceptionResult:
+    """A perception result whose detections are ``(point indices, class)`` fitted as given,
+    each with probability ``certainty`` for its class."""
     cloud = fuse_observation(obs)
     views = DepthView.from_observation(obs)
     cfg = PerceptionConfig()
     objects, segments = [], []
     for k, (idx, c) in enumerate(proposals):
-        p = np.eye(8)[c] * 0.99 + 0.01 / 8
+        p = np.eye(8)[c] * certainty + (1.0 - certainty) / 8
         h = fit_hypothesis(cloud, idx, p, None, views, cfg, seed=k, classes=[c])
         objects.append(
             detected_object(
@@ -60,7 +63,7 @@ def _perceived(obs, proposals: list[tuple[np.ndarray, int]]) -> PerceptionResult
 
 def _inventory(classes: list[int]):
     """Inventory detections of these classes (only the class matters)."""
-    return [type("Seen", (), {"class_index": c})() for c in classes]
+    return [type("Seen", (), {"class_index": c, "chromaticity": None})() for c in classes]
 
 
 def _near_truth(result: PerceptionResult, scene: SceneSpec, tol_m: float = 0.004) -> bool:
@@ -170,3 +173,35 @@ def test_no_inventory_leaves_the_result_as_it_is(two_cubes_in_a_row):
     cloud = fuse_observation(obs)
     merged = _perceived(obs, [(np.flatnonzero(cloud.object_ids >= 0), 7)])
     assert explain_inventory(merged, [], NO_MODELS) is merged
+
+
+def test_a_cuboid_and_a_ccuboid_read_as_each_other_are_swapped_back_by_their_colours():
+    """The counts agree (one of each), so only the colours say the classes are swapped: each
+    detection has the colour of the other class's block on the table."""
+    target = SceneSpec(
+        (
+            ObjectSpec(0, "cuboid", _rested("cuboid", "lying", (-0.04, 0.0), 0.2)),
+            ObjectSpec(1, "ccuboid", _rested("ccuboid", "arch", (0.04, 0.0), -0.3)),
+        ),
+        (),
+    )
+    initial = SceneSpec(
+        (
+            ObjectSpec(0, "cuboid", _rested("cuboid", "lying", (0.0, 0.08), 1.0)),
+            ObjectSpec(1, "ccuboid", _rested("ccuboid", "upright", (0.0, -0.08), 0.5)),
+        ),
+        (),
+    )
+    seen_target = _render_single_colour(target, seed=1, colours="random")
+    seen_initial = _render_single_colour(initial, seed=1, colours="random")
+    t_cloud, i_cloud = fuse_observation(seen_target), fuse_observation(seen_initial)
+    ids = lambda cloud, k: np.flatnonzero(cloud.object_ids == k)  # noqa: E731
+    CUBOID, CCUBOID = 7, 2
+    reads = [(ids(t_cloud, 0), CCUBOID), (ids(t_cloud, 1), CUBOID)]
+    swapped = _perceived(seen_target, reads, certainty=0.8)  # the notch is out of sight
+    inventory = _perceived(seen_initial, [(ids(i_cloud, 0), CUBOID), (ids(i_cloud, 1), CCUBOID)])
+    out = explain_inventory(swapped, inventory.objects, NO_MODELS)
+    assert _near_truth(out, target), [(d.class_index, d.pose.position) for d in out.objects]
+    colourless = ExplainConfig(use_colours=False)
+    kept = explain_inventory(swapped, inventory.objects, NO_MODELS, explain=colourless)
+    assert [d.class_index for d in kept.objects] == [CCUBOID, CUBOID]

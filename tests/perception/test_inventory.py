@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from scl.perception.inventory import ClassProposal, inventory_proposals
+from scl.perception.inventory import ClassProposal, Colours, inventory_proposals
 
 CUBE, CCUBOID, CUBOID, ROOF, SCUBOID = 0, 2, 7, 5, 3
 
@@ -41,3 +41,35 @@ def test_a_detection_no_slot_explains_is_left_alone():
     proposals = inventory_proposals(probs, [CUBE, CUBE, CUBOID], [CUBE, CUBOID])
     assert proposals == []
     assert inventory_proposals([_p(cube=1.0)], [CUBE], []) == []
+
+
+RED, BLUE, GREEN = np.array([0.6, 0.2]), np.array([0.2, 0.2]), np.array([0.2, 0.6])
+
+
+def test_colours_find_a_swap_the_counts_cannot_see():
+    """A cuboid read as a ccuboid and a ccuboid read as a cuboid: the counts agree, but each
+    has the colour of the other class's block on the table."""
+    probs = [_p(ccuboid=0.7, cuboid=0.3), _p(cuboid=0.6, ccuboid=0.4), _p(cube=1.0)]
+    classes, inventory = [CCUBOID, CUBOID, CUBE], [CUBOID, CCUBOID, CUBE]
+    colours = Colours([RED, BLUE, GREEN], [RED, BLUE, GREEN])
+    proposals = inventory_proposals(probs, classes, inventory, colours)
+    assert sorted(proposals, key=lambda c: c.index) == [
+        ClassProposal(0, CUBOID, CCUBOID),
+        ClassProposal(1, CCUBOID, CUBOID),
+    ]
+
+
+def test_colours_that_say_nothing_leave_the_classes_to_decide():
+    probs = [_p(ccuboid=0.7, cuboid=0.3), _p(cuboid=0.6, ccuboid=0.4)]
+    classes, inventory = [CCUBOID, CUBOID], [CUBOID, CCUBOID]
+    for colours in (Colours([RED, RED], [RED, RED]), Colours([None, None], [RED, BLUE])):
+        assert inventory_proposals(probs, classes, inventory, colours) == []
+
+
+def test_a_certain_class_outweighs_a_colour_that_mixes_two_blocks():
+    """A detection whose points come from two blocks is unlike both: the capped colour cost
+    does not overturn a class the classifier is sure of."""
+    mixed = (RED + BLUE) / 2
+    probs = [_p(cuboid=0.999, ccuboid=0.001), _p(ccuboid=0.999, cuboid=0.001)]
+    colours = Colours([mixed, BLUE], [BLUE, RED])
+    assert inventory_proposals(probs, [CUBOID, CCUBOID], [CUBOID, CCUBOID], colours) == []

@@ -96,6 +96,10 @@ class ExecutorConfig:
 
     arms: int = 1
     closed_loop: bool = False
+    check_looks_first: bool = True
+    """Closed loop: a look first compares the images with the rendered belief and perceives
+    only when they disagree (:mod:`scl.execution.expected_view`); ``False`` perceives every
+    look (the closed loop before the check)."""
     base_poses: tuple[Pose, ...] | None = None
     tool: SuctionToolSpec = ANGLED_SUCTION_TOOL
     leg: LegConfig = field(default_factory=LegConfig)

@@ -6,6 +6,12 @@ re-grasp area (:meth:`~scl.execution.hardware.Cell.look`: the cell's sensor nois
 own pixels removed by a self-filter), runs the perception pipeline and updates a track of every
 object it was told about. Block pixels the arm hides stay hidden.
 
+- **Check first.** Most looks only ask whether everything is where the robot put it. The
+  observer first renders its tracks into the images and compares depths
+  (:class:`~scl.execution.expected_view.ExpectedView`); when they explain the images the
+  tracks stand and no perception runs (:attr:`PerceptionObserver.confirmed` counts those
+  looks). Only a look that refutes the belief is perceived: quicker, and a block that stands
+  where it was put is never "corrected" after a misreading.
 - **Pose labels.** Poses are written as a yaw of a catalogued resting orientation (the
   symmetry member the executor's grasp planning expects, as in the plans).
 - **Tracking.** The executor reports every release (:meth:`PerceptionObserver.expect`, the
@@ -24,7 +30,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -32,6 +38,7 @@ from scl.core.geometry import Pose
 from scl.core.observation import Observation
 from scl.core.rig import RIG_RESOLUTION_PX, default_rig
 from scl.core.scene import SHAPE_NAMES
+from scl.execution.expected_view import ExpectedView, ExpectedViewConfig
 from scl.execution.hardware import Cell
 from scl.execution.observer import Sighting
 from scl.perception.association import Detection, KnownObject, associate
@@ -54,6 +61,9 @@ class ObserverConfig:
         reuse_within_s: An observation asked for within this many simulated seconds of the
             previous one, with every robot joint where it was, reuses that one's images (the
             executor asks twice after a place: for the placed block, then for everything).
+        check_first: compare the images with the rendered tracks first and perceive only when
+            they disagree (module docstring); ``False`` perceives every look.
+        expected_view: the comparison's tolerances.
     """
 
     rig_centers_xy: tuple[tuple[float, float], ...] = ((0.0, 0.0), (0.0, -0.31))
@@ -62,6 +72,8 @@ class ObserverConfig:
     gate_m: float = 0.03
     reacquire_m: float = 0.45
     reuse_within_s: float = 0.25
+    check_first: bool = True
+    expected_view: ExpectedViewConfig = field(default_factory=ExpectedViewConfig)
 
 
 class PerceptionObserver:
@@ -88,8 +100,13 @@ class PerceptionObserver:
         self.calls = 0
         self.reused = 0
         """Observations answered from the previous images (the robot had not moved since)."""
+        self.confirmed = 0
+        """Looks whose images the rendered tracks explained (no perception ran)."""
         self.last_seen: set[int] = set()
-        self._cache: tuple[float, np.ndarray, list[Detection], Observation | None] | None = None
+        self._cache: tuple[float, np.ndarray, list[Observation], list[Detection] | None] | None = (
+            None
+        )
+        self._expected: ExpectedView | None = None
 
     @staticmethod
     def for_plan(plan: Plan, models: PerceptionModels, **kw) -> PerceptionObserver:
@@ -100,13 +117,20 @@ class PerceptionObserver:
         }
         return PerceptionObserver(models, tracks, **kw)
 
-    def detect(self, cell: Cell) -> tuple[list[Detection], Observation | None]:
-        """Detections (object-frame poses) of every rig, inside each rig's region of interest."""
-        dets: list[Detection] = []
-        last = None
+    def look(self, cell: Cell) -> list[Observation]:
+        """One observation per rig."""
         cfg = self.config
-        for center in cfg.rig_centers_xy:
-            last = obs = cell.look(default_rig(center, resolution=cfg.resolution_px))
+        return [
+            cell.look(default_rig(center, resolution=cfg.resolution_px))
+            for center in cfg.rig_centers_xy
+        ]
+
+    def detect(self, looks: list[Observation]) -> list[Detection]:
+        """Detections (object-frame poses) of every rig's observation, inside each rig's region
+        of interest."""
+        dets: list[Detection] = []
+        cfg = self.config
+        for center, obs in zip(cfg.rig_centers_xy, looks, strict=True):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", UserWarning)
                 objects = perceive(obs, self.models, self.perception)
@@ -114,7 +138,28 @@ class PerceptionObserver:
                 if np.hypot(*(d.pose.position_array[:2] - np.asarray(center))) <= cfg.roi_radius_m:
                     pose = resting_pose(d.class_index, d.pose)
                     dets.append(Detection(len(dets), d.class_index, pose))
-        return dets, last
+        return dets
+
+    def check(self, looks: list[Observation]) -> set[int] | None:
+        """The ids that the rendered tracks show where the images do, when the tracks explain
+        every rig's images; ``None`` when some rig's images refute them."""
+        if self._expected is None:
+            self._expected = ExpectedView(self.config.expected_view)
+        shapes = {oid: SHAPE_NAMES[c] for oid, (c, _) in self.tracks.items()}
+        poses = {oid: pose for oid, (_, pose) in self.tracks.items()}
+        seen: set[int] = set()
+        for center, obs in zip(self.config.rig_centers_xy, looks, strict=True):
+            result = self._expected.check(obs, shapes, poses, [center])
+            if not result.confirms:
+                return None
+            seen |= {oid for oid in poses if result.agrees(oid)}
+        return seen
+
+    def close(self) -> None:
+        """Free the comparison's private renderer."""
+        if self._expected is not None:
+            self._expected.close()
+            self._expected = None
 
     def expect(self, object_id: int, pose: Pose) -> None:
         """The motion model: a released object is looked for where it was released."""
@@ -125,17 +170,32 @@ class PerceptionObserver:
         self.calls += 1
         state = cell.joint_state()
         cached = self._cache
+        dets: list[Detection] | None = None
         if (
             cached is not None
             and cell.time_s - cached[0] <= self.config.reuse_within_s
             and cached[1].shape == state.shape
             and np.allclose(cached[1], state, atol=1e-4)
         ):
-            dets, obs = cached[2], cached[3]  # nothing moved since: the same images
+            looks, dets = cached[2], cached[3]  # nothing moved since: the same images
             self.reused += 1
         else:
-            dets, obs = self.detect(cell)
-            self._cache = (cell.time_s, state, dets, obs)
+            looks = self.look(cell)
+        if dets is None and self.config.check_first:
+            seen = self.check(looks)
+            if seen is not None:
+                self.confirmed += 1
+                self.last_seen = seen
+                self._cache = (cell.time_s, state, looks, None)
+                poses = {oid: pose for oid, (_, pose) in self.tracks.items()}
+                return Sighting(poses, looks[-1], "expected")
+        if dets is None:
+            dets = self.detect(looks)
+        self._cache = (cell.time_s, state, looks, dets)
+        return self._perceived(dets, looks)
+
+    def _perceived(self, dets: list[Detection], looks: list[Observation]) -> Sighting:
+        """Name the detections after the tracks and move the tracks to them."""
         known = [KnownObject(k, c, pose) for k, (c, pose) in self.tracks.items()]
         named = associate(dets, known, self.config.gate_m)
         rest_d = [d for d in dets if d.index not in named]
@@ -147,4 +207,4 @@ class PerceptionObserver:
                 self.tracks[oid] = (self.tracks[oid][0], d.pose)
         self.last_seen = set(named.values())
         poses = {oid: pose for oid, (_, pose) in self.tracks.items()}
-        return Sighting(poses, obs, "perception")
+        return Sighting(poses, looks[-1], "perception")

@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 from scipy.spatial import ConvexHull, cKDTree
 
 from scl.objects.catalog import get_class
-from scl.perception.inventory import inventory_proposals
+from scl.perception.inventory import Colours, inventory_proposals
 from scl.perception.pipeline import (
     DetectedObject,
     PerceptionConfig,
@@ -70,6 +70,8 @@ class ExplainConfig:
     Attributes:
         class_fit_slack: a proposed class is taken when its fit score is at most this below
             the detection's own.
+        use_colours: the classes are matched with the inventory by colour too (a block keeps
+            its colour, :class:`~scl.perception.inventory.Colours`).
         max_rounds: count-repair rounds (each takes at most one hypothesis).
         explained_slack: a hypothesis may explain this share fewer of the points than what it
             replaces.
@@ -93,6 +95,7 @@ class ExplainConfig:
     """
 
     class_fit_slack: float = 0.02
+    use_colours: bool = True
     max_rounds: int = 6
     explained_slack: float = 0.03
     min_inliers: float = 0.8
@@ -124,7 +127,8 @@ def explain_inventory(
     if not inventory or not result.objects:
         return result
     inventory_classes = [d.class_index for d in inventory]
-    objects = _reconcile_classes(result, inventory_classes, cfg, ecfg)
+    colours = Colours([d.chromaticity for d in result.objects], [d.chromaticity for d in inventory])
+    objects = _reconcile_classes(result, inventory_classes, cfg, ecfg, colours)
     hyps = [
         Hypothesis(seg, d.class_index, d.class_probabilities, d.pose_fit, d.center_world)
         for d, seg in zip(objects, result.segments, strict=True)
@@ -151,6 +155,7 @@ def _reconcile_classes(
     inventory_classes: list[int],
     cfg: PerceptionConfig,
     ecfg: ExplainConfig,
+    colours: Colours | None = None,
 ) -> list[DetectedObject]:
     """Stage 1: the class proposals of :func:`inventory_proposals`, each taken when its refit
     explains the points about as well."""
@@ -159,12 +164,15 @@ def _reconcile_classes(
         [d.class_probabilities for d in objects],
         [d.class_index for d in objects],
         inventory_classes,
+        colours if ecfg.use_colours else None,
     )
     for proposal in proposals:
         own = objects[proposal.index]
         alt = refit_as(result, proposal.index, proposal.class_index, cfg)
         if own.pose_fit is None or alt.pose_fit is None:
             continue
+        if _sink_m(alt.class_index, alt.pose_fit.T_world_object) > cfg.max_table_sink_m:
+            continue  # no block stands in the table
         if alt.pose_fit.score >= own.pose_fit.score - ecfg.class_fit_slack:
             objects[proposal.index] = alt
     return objects
@@ -399,9 +407,12 @@ class _Search:
         return h
 
     def _good(self, h: Hypothesis) -> bool:
+        """A fit worth keeping: it explains its points, stands in no space the cameras see
+        free, and not in the table."""
         return (
             h.fit.inlier_fraction >= self.ecfg.min_inliers
             and h.fit.free_space_violation <= self.ecfg.max_free_space
+            and _sink_m(h.class_index, h.fit.T_world_object) <= self.cfg.max_table_sink_m
         )
 
     def _explained(self, h: Hypothesis, indices: NDArray[np.intp]) -> int:
@@ -494,6 +505,13 @@ class _Search:
                 )
             )
         return replace(self.perceived, objects=objects, segments=[h.indices for h in hyps])
+
+
+def _sink_m(class_index: int, T_world_object: NDArray[np.float64]) -> float:
+    """How deep (m) the mesh of ``class_index`` at ``T_world_object`` reaches below the table
+    (z = 0); 0 or less when it does not."""
+    v = get_class(class_index).mesh.vertices @ T_world_object[:3, :3].T + T_world_object[:3, 3]
+    return float(-v[:, 2].min())
 
 
 def _near(a: Hypothesis, b: Hypothesis) -> bool:

@@ -43,6 +43,7 @@ from scl.perception.refine import (
     FitExtent,
     Hypothesis,
     RefineConfig,
+    chromaticity,
     finalize_ownership,
     refine_instances,
 )
@@ -72,7 +73,9 @@ class DetectedObject:
     §1); ``confidence`` in [0, 1]: class probability × pose-fit
     score; ``center_world`` the segmenter's centre estimate; ``source_object_id`` the simulator
     id the points mostly came from (only when masks were available, for evaluation);
-    ``segmenter_class_votes`` (9,) the segmenter's per-point class shares (8 = background).
+    ``segmenter_class_votes`` (9,) the segmenter's per-point class shares (8 = background);
+    ``chromaticity`` (2,) the median ``(r, g) / (r + g + b)`` of its points: the block's colour
+    without the shading, which the same block keeps from the initial scene to the target.
     """
 
     index: int
@@ -88,6 +91,7 @@ class DetectedObject:
     pose_fit: PoseEstimate | None = None
     source_object_id: int | None = None
     segmenter_class_votes: NDArray[np.float64] | None = None
+    chromaticity: NDArray[np.float64] | None = None
 
 
 @dataclass(frozen=True)
@@ -485,6 +489,7 @@ def detected_object(index, cloud, idx, cls, p, p_cls, emb, pose, conf, fit, cent
         pose_fit=fit,
         source_object_id=source,
         segmenter_class_votes=votes,
+        chromaticity=np.median(chromaticity(cloud.colors[idx]), axis=0) if len(idx) else None,
     )
 
 
