@@ -28,9 +28,10 @@ def drop(shape: str, height_m: float, speed_m_s: float, seconds: float) -> tuple
     from scl.core.scene import ObjectSpec
     from scl.execution.executor import ExecutorConfig
     from scl.objects.catalog import get_class
+    from scl.sim.episode import executor_world
 
     half_height = float(np.ptp(get_class(shape).mesh.vertices[:, 2])) / 2
-    with ExecutorConfig().world() as world:
+    with executor_world(ExecutorConfig()) as world:
         spec = ObjectSpec(
             0, shape, Pose.from_arrays([0.0, 0.0, height_m + half_height], [0, 0, 0, 1])
         )

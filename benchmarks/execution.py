@@ -78,8 +78,9 @@ def static_control(target, seconds: float) -> dict:
     its friction anchors PyBullet's solver lets some stacks creep)."""
     from scl.execution.executor import ExecutorConfig
     from scl.execution.result import object_errors
+    from scl.sim.episode import executor_world
 
-    world = ExecutorConfig().world()
+    world = executor_world(ExecutorConfig())
     try:
         world.spawn_scene(target)
         world.step(round(seconds * 240))

@@ -80,6 +80,17 @@ def plan_target(plan: Plan) -> SceneSpec:
     )
 
 
+def executor_world(config: ExecutorConfig, appearance: Appearance | None = None) -> World:
+    """An empty world with the physics the executor's episodes run in (``config``'s sleeping,
+    friction anchors and rolling resistance)."""
+    return World(
+        sleeping=config.sleeping,
+        friction_anchors=config.friction_anchors,
+        rolling_resistance_m=config.rolling_resistance_m,
+        appearance=appearance,
+    )
+
+
 def cell_for(
     plan: Plan,
     scene: SceneSpec,
@@ -92,12 +103,7 @@ def cell_for(
     """A simulated cell holding ``scene`` (its blocks coloured by ``appearance``), its arms
     where the executor starts them, its cameras of the ``sensors`` preset; ``recorder``
     renders the report's animation (world side only)."""
-    world = World(
-        sleeping=config.sleeping,
-        friction_anchors=config.friction_anchors,
-        rolling_resistance_m=config.rolling_resistance_m,
-        appearance=appearance,
-    )
+    world = executor_world(config, appearance)
     return SimCell(
         scene,
         world,
