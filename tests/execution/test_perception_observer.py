@@ -124,3 +124,29 @@ def test_a_look_that_the_belief_explains_runs_no_perception(cell_with_arm):
     assert sighting.source == "expected" and observer.confirmed == 1
     assert sighting.poses == {oid: pose for oid, (_, pose) in tracks.items()}
     assert len(observer.last_seen) >= len(tracks) - 1  # the arm may hide one block
+
+
+def test_a_refuted_look_moves_only_the_tracks_the_images_did_not_confirm(cell_with_arm, models):
+    cell, scene = cell_with_arm
+    tracks = {o.id: (o.class_index, o.pose) for o in scene.objects}
+    moved = 2  # the cylinder, free on the table: believed 14 mm off
+    c, pose = tracks[moved]
+    tracks[moved] = (
+        c,
+        Pose.from_arrays(pose.position_array + np.array([0.012, -0.008, 0.0]), pose.orientation),
+    )
+    observer = PerceptionObserver(
+        models, tracks, ObserverConfig(rig_centers_xy=((0.0, 0.0),), resolution_px=256)
+    )
+    try:
+        sighting = observer.observe(cell)
+    finally:
+        observer.close()
+    assert sighting.source == "perception" and observer.confirmed == 0
+    with cell.world.truth("test: score"):
+        truth = cell.world.poses()
+    # seen, and exactly as believed: the images confirmed them, perception moved none of them
+    kept = [o for o in observer.last_seen - {moved} if sighting.poses[o] == tracks[o][1]]
+    assert len(kept) >= 3, (observer.last_seen, kept)
+    err = np.linalg.norm(sighting.poses[moved].position_array - truth[moved].position_array)
+    assert err < 0.004

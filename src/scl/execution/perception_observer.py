@@ -10,8 +10,9 @@ object it was told about. Block pixels the arm hides stay hidden.
   observer first renders its tracks into the images and compares depths
   (:class:`~scl.execution.expected_view.ExpectedView`); when they explain the images the
   tracks stand and no perception runs (:attr:`PerceptionObserver.confirmed` counts those
-  looks). Only a look that refutes the belief is perceived: quicker, and a block that stands
-  where it was put is never "corrected" after a misreading.
+  looks). Only a look that refutes the belief is perceived, and then only the tracks the
+  images did not confirm move to what perception found: quicker, and a block that stands where
+  it was put is never "corrected" after a misreading.
 - **Pose labels.** Poses are written as a yaw of a catalogued resting orientation (the
   symmetry member the executor's grasp planning expects, as in the plans).
 - **Tracking.** The executor reports every release (:meth:`PerceptionObserver.expect`, the
@@ -30,7 +31,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -76,6 +77,19 @@ class ObserverConfig:
     expected_view: ExpectedViewConfig = field(default_factory=ExpectedViewConfig)
 
 
+@dataclass(frozen=True)
+class _Look:
+    """One look's images and what was made of them: whether the rendered tracks explained
+    them, the ids they showed where the tracks have them, and (when perceived) the detections."""
+
+    time_s: float
+    joints: np.ndarray
+    images: list[Observation]
+    confirms: bool
+    agreeing: set[int]
+    detections: list[Detection] | None = None
+
+
 class PerceptionObserver:
     """Tracks objects from the cameras (see the module docstring).
 
@@ -103,9 +117,7 @@ class PerceptionObserver:
         self.confirmed = 0
         """Looks whose images the rendered tracks explained (no perception ran)."""
         self.last_seen: set[int] = set()
-        self._cache: tuple[float, np.ndarray, list[Observation], list[Detection] | None] | None = (
-            None
-        )
+        self._last: _Look | None = None
         self._expected: ExpectedView | None = None
 
     @staticmethod
@@ -140,20 +152,26 @@ class PerceptionObserver:
                     dets.append(Detection(len(dets), d.class_index, pose))
         return dets
 
-    def check(self, looks: list[Observation]) -> set[int] | None:
-        """The ids that the rendered tracks show where the images do, when the tracks explain
-        every rig's images; ``None`` when some rig's images refute them."""
+    def check(self, looks: list[Observation]) -> tuple[bool, set[int]]:
+        """Whether the rendered tracks explain every rig's images, and the ids the images show
+        where the tracks have them (seen agreeing by some rig and refuted by none)."""
         if self._expected is None:
             self._expected = ExpectedView(self.config.expected_view)
         shapes = {oid: SHAPE_NAMES[c] for oid, (c, _) in self.tracks.items()}
         poses = {oid: pose for oid, (_, pose) in self.tracks.items()}
-        seen: set[int] = set()
+        agree: set[int] = set()
+        refuted: set[int] = set()
+        confirms = True
         for center, obs in zip(self.config.rig_centers_xy, looks, strict=True):
             result = self._expected.check(obs, shapes, poses, [center])
-            if not result.confirms:
-                return None
-            seen |= {oid for oid in poses if result.agrees(oid)}
-        return seen
+            confirms = confirms and result.confirms
+            for oid in poses:
+                verdict = result.agrees(oid)
+                if verdict is True:
+                    agree.add(oid)
+                elif verdict is False:
+                    refuted.add(oid)
+        return confirms, agree - refuted
 
     def close(self) -> None:
         """Free the comparison's private renderer."""
@@ -169,42 +187,46 @@ class PerceptionObserver:
     def observe(self, cell: Cell) -> Sighting:
         self.calls += 1
         state = cell.joint_state()
-        cached = self._cache
-        dets: list[Detection] | None = None
+        last = self._last
         if (
-            cached is not None
-            and cell.time_s - cached[0] <= self.config.reuse_within_s
-            and cached[1].shape == state.shape
-            and np.allclose(cached[1], state, atol=1e-4)
+            last is not None
+            and cell.time_s - last.time_s <= self.config.reuse_within_s
+            and last.joints.shape == state.shape
+            and np.allclose(last.joints, state, atol=1e-4)
         ):
-            looks, dets = cached[2], cached[3]  # nothing moved since: the same images
-            self.reused += 1
+            self.reused += 1  # nothing moved since: the same images, judged the same
+            look = replace(last, time_s=cell.time_s)
         else:
-            looks = self.look(cell)
-        if dets is None and self.config.check_first:
-            seen = self.check(looks)
-            if seen is not None:
-                self.confirmed += 1
-                self.last_seen = seen
-                self._cache = (cell.time_s, state, looks, None)
-                poses = {oid: pose for oid, (_, pose) in self.tracks.items()}
-                return Sighting(poses, looks[-1], "expected")
-        if dets is None:
-            dets = self.detect(looks)
-        self._cache = (cell.time_s, state, looks, dets)
-        return self._perceived(dets, looks)
+            images = self.look(cell)
+            confirms, agreeing = self.check(images) if self.config.check_first else (False, set())
+            self.confirmed += int(confirms)
+            look = _Look(cell.time_s, state, images, confirms, agreeing)
+        if not look.confirms and look.detections is None:
+            look = replace(look, detections=self.detect(look.images))
+        self._last = look
+        if look.confirms:
+            self.last_seen = set(look.agreeing)
+            poses = {oid: pose for oid, (_, pose) in self.tracks.items()}
+            return Sighting(poses, look.images[-1], "expected")
+        assert look.detections is not None
+        return self._perceived(look.detections, look.images, look.agreeing)
 
-    def _perceived(self, dets: list[Detection], looks: list[Observation]) -> Sighting:
-        """Name the detections after the tracks and move the tracks to them."""
+    def _perceived(
+        self, dets: list[Detection], looks: list[Observation], keep: set[int]
+    ) -> Sighting:
+        """Name the detections after the tracks and move the tracks to them, except those of
+        ``keep``: the images showed them where the tracks have them (a detection of one of them
+        is its, and moves it nowhere: perception's estimate is no better than a pose the
+        images confirm)."""
         known = [KnownObject(k, c, pose) for k, (c, pose) in self.tracks.items()]
         named = associate(dets, known, self.config.gate_m)
         rest_d = [d for d in dets if d.index not in named]
         rest_k = [k for k in known if k.object_id not in set(named.values())]
         named.update(associate(rest_d, rest_k, self.config.reacquire_m))
         for d in dets:
-            if d.index in named:
+            if d.index in named and named[d.index] not in keep:
                 oid = named[d.index]
                 self.tracks[oid] = (self.tracks[oid][0], d.pose)
-        self.last_seen = set(named.values())
+        self.last_seen = set(named.values()) | keep
         poses = {oid: pose for oid, (_, pose) in self.tracks.items()}
         return Sighting(poses, looks[-1], "perception")
