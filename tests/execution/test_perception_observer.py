@@ -110,17 +110,21 @@ def test_a_second_look_with_nothing_moved_reuses_the_images(cell_with_arm, model
     assert observer.reused == 1 and third.observation is not first.observation
 
 
+def _one_look(cell, models, tracks):
+    """One observation by an observer of ``tracks`` with the build area's rig at 256 px."""
+    config = ObserverConfig(rig_centers_xy=((0.0, 0.0),), resolution_px=256)
+    observer = PerceptionObserver(models, tracks, config)
+    try:
+        return observer, observer.observe(cell)
+    finally:
+        observer.close()
+
+
 def test_a_look_that_the_belief_explains_runs_no_perception(cell_with_arm):
     cell, scene = cell_with_arm
     tracks = {o.id: (o.class_index, o.pose) for o in scene.objects}
     no_networks = PerceptionModels(None, None)  # perceiving would raise
-    observer = PerceptionObserver(
-        no_networks, tracks, ObserverConfig(rig_centers_xy=((0.0, 0.0),), resolution_px=256)
-    )
-    try:
-        sighting = observer.observe(cell)
-    finally:
-        observer.close()
+    observer, sighting = _one_look(cell, no_networks, tracks)
     assert sighting.source == "expected" and observer.confirmed == 1
     assert sighting.poses == {oid: pose for oid, (_, pose) in tracks.items()}
     assert len(observer.last_seen) >= len(tracks) - 1  # the arm may hide one block
@@ -135,13 +139,7 @@ def test_a_refuted_look_moves_only_the_tracks_the_images_did_not_confirm(cell_wi
         c,
         Pose.from_arrays(pose.position_array + np.array([0.012, -0.008, 0.0]), pose.orientation),
     )
-    observer = PerceptionObserver(
-        models, tracks, ObserverConfig(rig_centers_xy=((0.0, 0.0),), resolution_px=256)
-    )
-    try:
-        sighting = observer.observe(cell)
-    finally:
-        observer.close()
+    observer, sighting = _one_look(cell, models, tracks)
     assert sighting.source == "perception" and observer.confirmed == 0
     with cell.world.truth("test: score"):
         truth = cell.world.poses()

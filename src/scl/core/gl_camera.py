@@ -10,7 +10,10 @@ numpy: nothing here talks to PyBullet.
 from __future__ import annotations
 
 import numpy as np
+import pybullet as p
 from numpy.typing import ArrayLike, NDArray
+
+from scl.core.observation import CameraView
 
 NEAR_M = 0.01
 """Near clipping distance (m) used when rendering."""
@@ -92,3 +95,38 @@ def depth_buffer_to_metric(
     z = far_m * near_m / (far_m - (far_m - near_m) * d)
     miss = ~np.isfinite(d) | (d >= DEPTH_BUFFER_MISS) | (d < 0.0)
     return np.where(miss, 0.0, z).astype(np.float32)
+
+
+def camera_image(
+    client_id: int,
+    view: CameraView,
+    *,
+    renderer: int,
+    sample_offset_px: tuple[float, float],
+    near_m: float = NEAR_M,
+    far_m: float = FAR_M,
+    flags: int = 0,
+) -> tuple[NDArray[np.uint8], NDArray[np.float32], NDArray[np.int64]]:
+    """RGB (H, W, 3), metric depth (H, W; 0 where nothing is hit) and PyBullet's segmentation
+    (H, W; body ids, or with ``flags`` body and link; negative: nothing) of PyBullet client
+    ``client_id`` seen by ``view``, with ``renderer`` (a PyBullet renderer flag) sampling
+    pixels at ``sample_offset_px`` (see :func:`pybullet_projection_matrix`)."""
+    width, height = int(view.width), int(view.height)
+    projection = pybullet_projection_matrix(
+        view.K, width, height, near_m, far_m, sample_offset_px=sample_offset_px
+    )
+    _, _, rgba, depth_buffer, segmentation = p.getCameraImage(
+        width,
+        height,
+        viewMatrix=pybullet_view_matrix(view.T_world_camera),
+        projectionMatrix=projection,
+        renderer=renderer,
+        flags=flags,
+        physicsClientId=client_id,
+    )
+    # PyBullet returns numpy arrays or flat tuples depending on how it was built.
+    rgb = np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
+    depth_m = depth_buffer_to_metric(
+        np.asarray(depth_buffer, dtype=np.float64).reshape(height, width), near_m, far_m
+    )
+    return rgb, depth_m, np.asarray(segmentation, dtype=np.int64).reshape(height, width)

@@ -37,17 +37,10 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from scl.core.geometry import Pose
-from scl.core.gl_camera import (
-    FAR_M,
-    NEAR_M,
-    TINY_SAMPLE_OFFSET_PX,
-    depth_buffer_to_metric,
-    pybullet_projection_matrix,
-    pybullet_view_matrix,
-)
+from scl.core.gl_camera import TINY_SAMPLE_OFFSET_PX, camera_image
 from scl.core.observation import CameraFrame, CameraView, Observation
-from scl.objects.assets import urdf_path
 from scl.perception.selfcal import table_calibrated
+from scl.robot.body import load_block
 
 FloatArray = NDArray[np.float64]
 
@@ -158,14 +151,9 @@ class ExpectedView:
         known = self._bodies.get(object_id)
         if known is not None and known[0] == shape:
             return known[1], known[2]
-        cid = self.client_id
         if known is not None:
-            p.removeBody(known[1], physicsClientId=cid)
-        body = p.loadURDF(
-            str(urdf_path(shape)), basePosition=_HIDDEN, useFixedBase=True, physicsClientId=cid
-        )
-        info = p.getDynamicsInfo(body, -1, physicsClientId=cid)
-        T_object_com = Pose.from_arrays(info[3], info[4]).as_matrix()
+            p.removeBody(known[1], physicsClientId=self.client_id)
+        body, T_object_com = load_block(self.client_id, shape, _HIDDEN)
         self._bodies[object_id] = (shape, body, T_object_com)
         return body, T_object_com
 
@@ -185,22 +173,12 @@ class ExpectedView:
     def render(self, view: CameraView) -> tuple[NDArray[np.float32], NDArray[np.int64]]:
         """Rendered depth (m, 0 where nothing is hit) and the object id of every pixel (-1:
         none) of the believed blocks, seen by ``view``."""
-        width, height = int(view.width), int(view.height)
-        projection = pybullet_projection_matrix(
-            view.K, width, height, NEAR_M, FAR_M, sample_offset_px=TINY_SAMPLE_OFFSET_PX
-        )
-        _, _, _, depth_buffer, segmentation = p.getCameraImage(
-            width,
-            height,
-            viewMatrix=pybullet_view_matrix(view.T_world_camera),
-            projectionMatrix=projection,
+        _, depth, body_ids = camera_image(
+            self.client_id,
+            view,
             renderer=p.ER_TINY_RENDERER,
-            physicsClientId=self.client_id,
+            sample_offset_px=TINY_SAMPLE_OFFSET_PX,
         )
-        depth = depth_buffer_to_metric(
-            np.asarray(depth_buffer, dtype=np.float64).reshape(height, width), NEAR_M, FAR_M
-        )
-        body_ids = np.asarray(segmentation, dtype=np.int64).reshape(height, width)
         to_object = {body: oid for oid, (_, body, _) in self._bodies.items()}
         ids = np.full(body_ids.shape, -1, dtype=np.int64)
         for body, oid in to_object.items():

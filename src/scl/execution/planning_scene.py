@@ -17,7 +17,7 @@ import pybullet as p
 from numpy.typing import ArrayLike, NDArray
 
 from scl.core.geometry import Pose
-from scl.objects.assets import urdf_path
+from scl.robot.body import load_block
 from scl.robot.ur5e_model import (
     ARM_JOINT_NAMES,
     SUCTION_BODY_LINK,
@@ -118,15 +118,7 @@ class PlanningScene:
     # ---------------------------------------------------------------- objects
 
     def _load(self, shape: str) -> tuple[int, FloatArray]:
-        cid = self.client_id
-        body = p.loadURDF(
-            str(urdf_path(shape)), basePosition=_HIDDEN, useFixedBase=True, physicsClientId=cid
-        )
-        # The blocks' true shape, as the simulated world has them (PyBullet pads a cylinder by
-        # a 1 mm collision margin otherwise: two cylinders side by side would overlap by 2 mm).
-        p.changeDynamics(body, -1, collisionMargin=0.0, physicsClientId=cid)
-        info = p.getDynamicsInfo(body, -1, physicsClientId=cid)
-        return body, Pose.from_arrays(info[3], info[4]).as_matrix()
+        return load_block(self.client_id, shape, _HIDDEN)
 
     def _put(self, body: int, T_object_com: FloatArray, T_world_object: FloatArray) -> None:
         com = Pose.from_matrix(T_world_object @ T_object_com)

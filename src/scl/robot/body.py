@@ -1,4 +1,4 @@
-"""The UR5e model loaded as a body into a PyBullet client the caller owns.
+"""The UR5e model, and catalog blocks, loaded as bodies into a PyBullet client the caller owns.
 
 :class:`ArmBody` is :class:`~scl.robot.model.UR5eModel` plus a body whose joints can be set:
 the robot side uses one in a private client as a shadow copy (the links' bounding boxes of a
@@ -13,6 +13,7 @@ import pybullet as p
 from numpy.typing import ArrayLike
 
 from scl.core.geometry import Pose
+from scl.objects.assets import urdf_path
 from scl.robot.model import UR5eModel
 from scl.robot.motion import DEFAULT_BASE_POSE, HOME_Q_RAD, MotionConfig
 from scl.robot.ur5e_model import (
@@ -112,3 +113,19 @@ class ArmBody(UR5eModel):
             physicsClientId=self.client_id,
         )
         return Pose.from_arrays(state[4], state[5])
+
+
+def load_block(
+    client_id: int, shape: str, position: tuple[float, float, float]
+) -> tuple[int, FloatArray]:
+    """A fixed body of catalog class ``shape`` at ``position`` (its centre of mass), with the
+    block's exact shape (no collision margin: PyBullet pads a cylinder by 1 mm otherwise, and two
+    cylinders side by side would overlap by 2 mm), and ``T_object_com`` (4×4): where PyBullet's
+    base frame (the centre of mass) sits in the object frame. Put it at an object-frame pose
+    ``T_world_object`` by placing its base at ``T_world_object @ T_object_com``."""
+    body = p.loadURDF(
+        str(urdf_path(shape)), basePosition=position, useFixedBase=True, physicsClientId=client_id
+    )
+    p.changeDynamics(body, -1, collisionMargin=0.0, physicsClientId=client_id)
+    info = p.getDynamicsInfo(body, -1, physicsClientId=client_id)
+    return body, Pose.from_arrays(info[3], info[4]).as_matrix()

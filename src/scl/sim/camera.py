@@ -41,6 +41,7 @@ from scl.core.gl_camera import (  # noqa: F401  (re-exported)
     GL_SAMPLE_OFFSET_PX,
     NEAR_M,
     TINY_SAMPLE_OFFSET_PX,
+    camera_image,
     depth_buffer_to_metric,
     pybullet_projection_matrix,
     pybullet_view_matrix,
@@ -296,26 +297,16 @@ def render_frame(
                 RuntimeWarning,
                 stacklevel=2,
             )
-    width, height = int(view.width), int(view.height)
     renderer_flag, sample_offset_px = _RENDERERS[renderer]
-    projection = pybullet_projection_matrix(
-        view.K, width, height, near_m, far_m, sample_offset_px=sample_offset_px
-    )
-    _, _, rgba, depth_buffer, segmentation = p.getCameraImage(
-        width,
-        height,
-        viewMatrix=pybullet_view_matrix(view.T_world_camera),
-        projectionMatrix=projection,
+    rgb, depth_m, segmentation = camera_image(
+        client_id,
+        view,
         renderer=renderer_flag,
+        sample_offset_px=sample_offset_px,
+        near_m=near_m,
+        far_m=far_m,
         flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
-        physicsClientId=client_id,
     )
-    # PyBullet returns numpy arrays or flat tuples depending on how it was built.
-    rgb = np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
-    depth_m = depth_buffer_to_metric(
-        np.asarray(depth_buffer, dtype=np.float64).reshape(height, width), near_m, far_m
-    )
-    segmentation = np.asarray(segmentation, dtype=np.int64).reshape(height, width)
     depth_m[segmentation < 0] = 0.0
     if table is not None:
         table.composite(view, rgb, depth_m, segmentation >= 0, far_m)
