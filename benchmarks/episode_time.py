@@ -108,18 +108,19 @@ def main(argv: list[str] | None = None) -> int:
     for index in range(args.start, args.start + args.episodes):
         spec = EpisodeSpec("scl", args.seed, "test", index, closed_loop=args.closed_loop)
         profile = cProfile.Profile()
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.process_time()
         profile.enable()
         executor = {"check_looks_first": False} if args.perceive_every_look else None
         row = evaluate_episode(gen, spec, models, executor=executor)
         profile.disable()
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
         charges = _charges(pstats.Stats(profile))
         charges["other"] = max(0.0, wall - sum(charges.values()))
         rows.append(
             {
                 "index": index,
                 "wall_s": wall,
+                "cpu_s": cpu,
                 "stages_s": charges,
                 "success": row["success"],
                 "looks": row.get("looks"),
@@ -127,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
             }
         )
         print(
-            f"episode {index}: {wall:.1f} s ("
+            f"episode {index}: {wall:.1f} s wall, {cpu:.1f} s CPU ("
             + ", ".join(f"{k} {v:.1f}" for k, v in charges.items())
             + ")",
             flush=True,
@@ -141,16 +142,21 @@ def main(argv: list[str] | None = None) -> int:
         "seed": args.seed,
         "closed_loop": args.closed_loop,
         "check_looks_first": not args.perceive_every_look,
-        "note": "wall seconds under cProfile (which adds its own overhead); the first episode "
-        "warms up and is left out of the means",
+        "note": "seconds under cProfile (which adds its own overhead); on a shared machine the "
+        "wall time includes waiting for a core, the CPU time does not; the first episode warms "
+        "up and is left out of the means",
         "first_episode": rows[0],
         "mean_wall_s": sum(r["wall_s"] for r in warm) / len(warm),
+        "mean_cpu_s": sum(r["cpu_s"] for r in warm) / len(warm),
         "mean_stages_s": mean,
         "episodes": rows,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(summary, indent=1) + "\n")
-    print(f"mean over {len(warm)} warm episodes: {summary['mean_wall_s']:.1f} s")
+    print(
+        f"mean over {len(warm)} warm episodes: {summary['mean_wall_s']:.1f} s wall, "
+        f"{summary['mean_cpu_s']:.1f} s CPU"
+    )
     return 0
 
 

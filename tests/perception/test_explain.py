@@ -205,3 +205,38 @@ def test_a_cuboid_and_a_ccuboid_read_as_each_other_are_swapped_back_by_their_col
     colourless = ExplainConfig(use_colours=False)
     kept = explain_inventory(swapped, inventory.objects, NO_MODELS, explain=colourless)
     assert [d.class_index for d in kept.objects] == [CCUBOID, CUBOID]
+
+
+def test_a_column_cut_at_the_wrong_height_is_read_again_block_by_block_from_the_colours():
+    """A cube on an upright cuboid, segmented at the wrong height: the cube with the cuboid's
+    top as one "cuboid", the cuboid's lower part as one "cube". The counts agree with the
+    inventory; only the colours say where one block ends."""
+    target = SceneSpec(
+        (
+            ObjectSpec(0, "cuboid", _rested("cuboid", "upright", (0.0, 0.0), 0.3)),
+            ObjectSpec(1, "cube", _rested("cube", "upright", (0.0, 0.0), 0.5, z_base=0.06)),
+        ),
+        ((1, 0),),
+    )
+    initial = SceneSpec(
+        (
+            ObjectSpec(0, "cuboid", _rested("cuboid", "lying", (0.0, 0.08), 1.0)),
+            ObjectSpec(1, "cube", _rested("cube", "upright", (0.0, -0.08), 0.5)),
+        ),
+        (),
+    )
+    seen_target = _render_single_colour(target, seed=1, colours="random")
+    seen_initial = _render_single_colour(initial, seed=1, colours="random")
+    t_cloud, i_cloud = fuse_observation(seen_target), fuse_observation(seen_initial)
+    z = t_cloud.points_world[:, 2]
+    block = t_cloud.object_ids >= 0
+    high, low = np.flatnonzero(block & (z > 0.045)), np.flatnonzero(block & (z <= 0.045))
+    CUBE, CUBOID = 0, 7
+    cut = _perceived(seen_target, [(high, CUBOID), (low, CUBE)])
+    ids = lambda cloud, k: np.flatnonzero(cloud.object_ids == k)  # noqa: E731
+    inventory = _perceived(seen_initial, [(ids(i_cloud, 0), CUBOID), (ids(i_cloud, 1), CUBE)])
+    out = explain_inventory(cut, inventory.objects, NO_MODELS)
+    assert _near_truth(out, target), [(d.class_index, d.pose.position) for d in out.objects]
+    colourless = ExplainConfig(use_colours=False)
+    kept = explain_inventory(cut, inventory.objects, NO_MODELS, explain=colourless)
+    assert not _near_truth(kept, target)

@@ -71,7 +71,13 @@ class ExplainConfig:
         class_fit_slack: a proposed class is taken when its fit score is at most this below
             the detection's own.
         use_colours: the classes are matched with the inventory by colour too (a block keeps
-            its colour, :class:`~scl.perception.inventory.Colours`).
+            its colour, :class:`~scl.perception.inventory.Colours`), and the target is read
+            once more block by block from the colours (:meth:`_Search.by_colour`).
+        colour_point_match, colour_point_margin: a point belongs to the inventory block whose
+            chromaticity is nearest to its own, when it is within ``colour_point_match`` of
+            it and every other block's is at least ``colour_point_margin`` farther.
+        colour_gain: the reading by colour is taken when it leaves the class counts at least as
+            close to the inventory and explains more points, by at least this share of them.
         max_rounds: count-repair rounds (each takes at most one hypothesis).
         explained_slack: a hypothesis may explain this share fewer of the points than what it
             replaces.
@@ -96,6 +102,9 @@ class ExplainConfig:
 
     class_fit_slack: float = 0.02
     use_colours: bool = True
+    colour_point_match: float = 0.02
+    colour_point_margin: float = 0.01
+    colour_gain: float = 0.02
     max_rounds: int = 6
     explained_slack: float = 0.03
     min_inliers: float = 0.8
@@ -138,6 +147,10 @@ def explain_inventory(
         return replace(result, objects=objects)
     search = _Search(result, models, cfg, ecfg, Counter(inventory_classes))
     changed = False
+    if ecfg.use_colours:
+        coloured = search.by_colour(hyps, inventory)
+        if coloured is not None:
+            hyps, changed = coloured, True
     for _ in range(ecfg.max_rounds):
         if search.distance(hyps) == 0:
             break
@@ -209,6 +222,7 @@ class _Search:
         self.inventory = inventory
         self.tree = cKDTree(self.cloud.points_world)
         self.seed = cfg.seed + 5000
+        self.tests = 0
 
     def distance(self, hyps: list[Hypothesis]) -> int:
         """How far the hypotheses' class counts are from the inventory's."""
@@ -238,6 +252,72 @@ class _Search:
         if not found:
             return None
         return min(found, key=lambda c: (self.distance(c.hyps), -c.evidence)).hyps
+
+    def by_colour(
+        self, hyps: list[Hypothesis], inventory: Sequence[DetectedObject]
+    ) -> list[Hypothesis] | None:
+        """The target read block by block from the colours, when that reads it better.
+
+        Every point is given to the inventory block of its colour (nearest chromaticity, within
+        ``colour_point_match`` and by ``colour_point_margin`` clear of every other block's);
+        the largest connected cluster of each block's points is fitted with that block's class.
+        The detections whose points the colour fits own for the most part give way to them; the
+        rest stay. The reading is taken when its class counts are at least as close to the
+        inventory and it explains more of the points (``colour_gain``): a wall of like blocks
+        whose detections each straddle two of them, a cube and a cuboid of one column read as
+        each other. Without colours (one colour for all, or one per class) nothing changes.
+        """
+        ecfg = self.ecfg
+        colours = [d.chromaticity for d in inventory]
+        if len(inventory) < 2 or any(c is None for c in colours):
+            return None
+        inv = np.asarray(colours, dtype=np.float64)
+        points = chromaticity(self.cloud.colors)
+        dist = np.linalg.norm(points[:, None, :] - inv[None, :, :], axis=-1)
+        order = np.argsort(dist, axis=1)
+        nearest = order[:, 0]
+        d1 = dist[np.arange(len(points)), nearest]
+        d2 = dist[np.arange(len(points)), order[:, 1]]
+        owned = (d1 <= ecfg.colour_point_match) & (d2 - d1 >= ecfg.colour_point_margin)
+        fits: list[Hypothesis] = []
+        for j, block in enumerate(inventory):
+            members = np.flatnonzero(owned & (nearest == j))
+            if len(members) < ecfg.leftover_min_points:
+                continue
+            labels = dbscan(self.cloud.points_world[members], ecfg.leftover_eps_m, 4)
+            if not np.any(labels >= 0):
+                continue
+            biggest = np.bincount(labels[labels >= 0]).argmax()
+            cluster = members[labels == biggest]
+            if len(cluster) < ecfg.leftover_min_points:
+                continue
+            h = self._fit(cluster, block.class_index, None, anchored=True)
+            if h is not None and self._good(h):
+                fits.append(h)
+        if not fits:
+            return None
+        taken = np.zeros(len(self.cloud), dtype=bool)
+        for h in fits:
+            taken[h.indices] = True
+        kept = [h for h in hyps if np.mean(taken[h.indices]) < 0.5]
+        reading = [*kept, *fits]
+        if self.distance(reading) > self.distance(hyps):
+            return None
+        if not self._apart(_Change(reading, tuple(fits), 1.0)):
+            return None
+        everything = np.union1d(np.flatnonzero(taken), _all(hyps))
+        before = self._explained_all(hyps, everything)
+        after = self._explained_all(reading, everything)
+        if after < before + ecfg.colour_gain * len(everything):
+            return None
+        return reading
+
+    def _explained_all(self, hyps: list[Hypothesis], indices: NDArray[np.intp]) -> int:
+        """How many of ``indices`` some hypothesis's mesh explains."""
+        hit = np.zeros(len(indices), dtype=bool)
+        for h in hyps:
+            hit |= self._explains(h, indices)
+        return int(np.count_nonzero(hit))
 
     # -- the three kinds of change ------------------------------------------------------------
 
@@ -512,6 +592,13 @@ def _sink_m(class_index: int, T_world_object: NDArray[np.float64]) -> float:
     (z = 0); 0 or less when it does not."""
     v = get_class(class_index).mesh.vertices @ T_world_object[:3, :3].T + T_world_object[:3, 3]
     return float(-v[:, 2].min())
+
+
+def _all(hyps: list[Hypothesis]) -> NDArray[np.intp]:
+    """Every point index some hypothesis holds."""
+    if not hyps:
+        return np.zeros(0, dtype=np.intp)
+    return np.unique(np.concatenate([h.indices for h in hyps]))
 
 
 def _near(a: Hypothesis, b: Hypothesis) -> bool:
