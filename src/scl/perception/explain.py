@@ -5,12 +5,16 @@ apart and perception counts them right. In a compact structure blocks touch, and
 one colour can be one block to the segmenter and to the mesh fit: two cubes side by side are a
 lying cuboid, two tcuboids face to face an upright cuboid, a block whose points the neighbour's
 fit took is not seen at all. So after perception, the target's detections are reconciled with
-the inventory (the classes of the initial scene's detections) in two stages:
+the inventory (the initial scene's detections: their classes and colours) in three stages:
 
 1. **Classes** (:mod:`scl.perception.inventory`): a minimum-cost assignment of detections to
-   inventory slots proposes class changes; a change is taken when the proposed mesh, refitted
-   on the same points, explains them about as well.
-2. **Counts**: while the target's class counts differ from the inventory's, hypotheses that
+   inventory slots, on class probability and colour (a block keeps its colour), proposes class
+   changes; a change is taken when the proposed mesh, refitted on the same points, explains
+   them about as well.
+2. **Colours** (:meth:`_Search.by_colour`): the target read again block by block, each
+   inventory block fitted to the points of its colour; taken when it explains more points
+   without moving the counts away from the inventory's.
+3. **Counts**: while the target's class counts differ from the inventory's, hypotheses that
    bring them closer are tried, each judged by how well the meshes explain the observed points
    and whether they stand in space the cameras see as free:
 
