@@ -194,8 +194,8 @@ class ExpectedView:
         watch_centers_xy: Sequence[tuple[float, float]] | None = None,
     ) -> SceneCheck:
         """Compare ``observation`` with the belief ``poses`` (see the module docstring).
-        ``watch_centers_xy``: where unexplained readings count (default: each camera rig's
-        region around the origin)."""
+        ``watch_centers_xy``: the rig centres around which unexplained readings count
+        (default: the origin, the build area's rig)."""
         self.set_belief(shapes, poses)
         centers = np.asarray(watch_centers_xy or [(0.0, 0.0)], dtype=np.float64)
         blocks: dict[int, list[BlockAgreement]] = {oid: [] for oid in poses}
