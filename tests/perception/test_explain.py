@@ -175,6 +175,17 @@ def test_no_inventory_leaves_the_result_as_it_is(two_cubes_in_a_row):
     assert explain_inventory(merged, [], NO_MODELS) is merged
 
 
+def _seen_in_colour(target: SceneSpec, initial: SceneSpec):
+    """Both scenes seen with a random colour per block (the same block, the same colour in
+    both), the target's fused cloud, and the inventory: each initial block's own points fitted
+    as its class."""
+    seen_target = _render_single_colour(target, seed=1, colours="random")
+    seen_initial = _render_single_colour(initial, seed=1, colours="random")
+    i_cloud = fuse_observation(seen_initial)
+    blocks = [(np.flatnonzero(i_cloud.object_ids == o.id), o.class_index) for o in initial.objects]
+    return seen_target, fuse_observation(seen_target), _perceived(seen_initial, blocks).objects
+
+
 def test_a_cuboid_and_a_ccuboid_read_as_each_other_are_swapped_back_by_their_colours():
     """The counts agree (one of each), so only the colours say the classes are swapped: each
     detection has the colour of the other class's block on the table."""
@@ -192,18 +203,15 @@ def test_a_cuboid_and_a_ccuboid_read_as_each_other_are_swapped_back_by_their_col
         ),
         (),
     )
-    seen_target = _render_single_colour(target, seed=1, colours="random")
-    seen_initial = _render_single_colour(initial, seed=1, colours="random")
-    t_cloud, i_cloud = fuse_observation(seen_target), fuse_observation(seen_initial)
-    ids = lambda cloud, k: np.flatnonzero(cloud.object_ids == k)  # noqa: E731
+    seen_target, t_cloud, inventory = _seen_in_colour(target, initial)
     CUBOID, CCUBOID = 7, 2
-    reads = [(ids(t_cloud, 0), CCUBOID), (ids(t_cloud, 1), CUBOID)]
+    reads = [(np.flatnonzero(t_cloud.object_ids == 0), CCUBOID)]
+    reads.append((np.flatnonzero(t_cloud.object_ids == 1), CUBOID))
     swapped = _perceived(seen_target, reads, certainty=0.8)  # the notch is out of sight
-    inventory = _perceived(seen_initial, [(ids(i_cloud, 0), CUBOID), (ids(i_cloud, 1), CCUBOID)])
-    out = explain_inventory(swapped, inventory.objects, NO_MODELS)
+    out = explain_inventory(swapped, inventory, NO_MODELS)
     assert _near_truth(out, target), [(d.class_index, d.pose.position) for d in out.objects]
     colourless = ExplainConfig(use_colours=False)
-    kept = explain_inventory(swapped, inventory.objects, NO_MODELS, explain=colourless)
+    kept = explain_inventory(swapped, inventory, NO_MODELS, explain=colourless)
     assert [d.class_index for d in kept.objects] == [CCUBOID, CUBOID]
 
 
@@ -225,18 +233,14 @@ def test_a_column_cut_at_the_wrong_height_is_read_again_block_by_block_from_the_
         ),
         (),
     )
-    seen_target = _render_single_colour(target, seed=1, colours="random")
-    seen_initial = _render_single_colour(initial, seed=1, colours="random")
-    t_cloud, i_cloud = fuse_observation(seen_target), fuse_observation(seen_initial)
+    seen_target, t_cloud, inventory = _seen_in_colour(target, initial)
     z = t_cloud.points_world[:, 2]
     block = t_cloud.object_ids >= 0
     high, low = np.flatnonzero(block & (z > 0.045)), np.flatnonzero(block & (z <= 0.045))
     CUBE, CUBOID = 0, 7
     cut = _perceived(seen_target, [(high, CUBOID), (low, CUBE)])
-    ids = lambda cloud, k: np.flatnonzero(cloud.object_ids == k)  # noqa: E731
-    inventory = _perceived(seen_initial, [(ids(i_cloud, 0), CUBOID), (ids(i_cloud, 1), CUBE)])
-    out = explain_inventory(cut, inventory.objects, NO_MODELS)
+    out = explain_inventory(cut, inventory, NO_MODELS)
     assert _near_truth(out, target), [(d.class_index, d.pose.position) for d in out.objects]
     colourless = ExplainConfig(use_colours=False)
-    kept = explain_inventory(cut, inventory.objects, NO_MODELS, explain=colourless)
+    kept = explain_inventory(cut, inventory, NO_MODELS, explain=colourless)
     assert not _near_truth(kept, target)

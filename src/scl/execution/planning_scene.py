@@ -198,12 +198,7 @@ class PlanningScene:
         """The horizontal offset (world x, y; m) that moves a ``shape`` at ``pose`` until its
         faces beside ``objects`` are ``gap_m`` from theirs (zero where they are that far
         already; contacts above or below it do not count), at most ``gap_m`` long."""
-        key = (-1, shape)
-        if key not in self._held_bodies:
-            body, T_oc = self._load(shape)
-            self._held_bodies[key] = body
-            self._held_com[shape] = T_oc
-        body = self._held_bodies[key]
+        body = self._probe_body(shape)
         targets = [self.object_bodies[o] for o in objects if o in self.object_bodies]
         offset = np.zeros(2)
         try:
@@ -233,6 +228,16 @@ class PlanningScene:
             )
         return offset
 
+    def _probe_body(self, shape: str) -> int:
+        """The body of class ``shape`` that :meth:`away_from` and :meth:`_probe` move around
+        (loaded once per class, hidden between uses)."""
+        key = (-1, shape)
+        if key not in self._held_bodies:
+            body, T_oc = self._load(shape)
+            self._held_bodies[key] = body
+            self._held_com[shape] = T_oc
+        return self._held_bodies[key]
+
     def near_objects(self, shape: str, pose: Pose, distance_m: float) -> list[int]:
         """Objects of the scene that a ``shape`` at ``pose`` would come within ``distance_m``
         of (touching and penetrating ones included)."""
@@ -241,12 +246,7 @@ class PlanningScene:
     def _probe(self, shape: str, pose: Pose, distance_m: float) -> dict[int, float]:
         """Signed distance (m, negative: penetration) from a ``shape`` at ``pose`` to each
         scene object within ``distance_m``."""
-        key = (-1, shape)
-        if key not in self._held_bodies:
-            body, T_oc = self._load(shape)
-            self._held_bodies[key] = body
-            self._held_com[shape] = T_oc
-        body = self._held_bodies[key]
+        body = self._probe_body(shape)
         self._put(body, self._held_com[shape], pose.as_matrix())
         out = {}
         try:

@@ -54,7 +54,6 @@ class Colours:
     inventory: Sequence[NDArray[np.float64] | None]
     sigma: float = 0.01
     max_cost: float = 6.0
-    min_class_probability: float = 1e-12
 
     def cost(self) -> NDArray[np.float64]:
         """(targets, inventory) colour costs."""
@@ -81,8 +80,7 @@ def inventory_proposals(
         return []
     p = np.asarray(target_probabilities, dtype=np.float64)
     slots = np.asarray(inventory_classes, dtype=np.intp)
-    floor = 1e-12 if colours is None else colours.min_class_probability
-    cost = -np.log(np.maximum(p[:, slots], floor))
+    cost = -np.log(np.maximum(p[:, slots], 1e-12))
     if colours is not None:
         cost = cost + colours.cost()
     no_block = np.full((len(p), len(p)), -np.log(NO_BLOCK_PROBABILITY))
