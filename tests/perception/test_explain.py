@@ -244,3 +244,35 @@ def test_a_column_cut_at_the_wrong_height_is_read_again_block_by_block_from_the_
     colourless = ExplainConfig(use_colours=False)
     kept = explain_inventory(cut, inventory, NO_MODELS, explain=colourless)
     assert not _near_truth(kept, target)
+
+
+def test_a_cube_read_as_a_cuboid_reaching_into_its_support_is_read_again_by_its_colour():
+    """A cube on a lying cuboid, its detection holding the cuboid's points under it as well:
+    one upright "cuboid" through both. The counts say a cube is missing and a cuboid too many;
+    the colours say which points are the cube. The reading by colour (here the only stage)
+    explains about as many points as the wrong one, and it is taken because it brings the
+    counts to the inventory's."""
+    target = SceneSpec(
+        (
+            ObjectSpec(0, "cuboid", _rested("cuboid", "lying", (0.0, 0.0), 0.0)),
+            ObjectSpec(1, "cube", _rested("cube", "upright", (0.015, 0.0), 0.0, z_base=0.03)),
+        ),
+        ((1, 0),),
+    )
+    initial = SceneSpec(
+        (
+            ObjectSpec(0, "cuboid", _rested("cuboid", "lying", (0.0, 0.08), 1.0)),
+            ObjectSpec(1, "cube", _rested("cube", "upright", (0.0, -0.08), 0.5)),
+        ),
+        (),
+    )
+    seen_target, t_cloud, inventory = _seen_in_colour(target, initial)
+    x = t_cloud.points_world[:, 0]
+    ids = t_cloud.object_ids
+    column = np.flatnonzero((ids == 1) | ((ids == 0) & (x > 0.0)))
+    rest = np.flatnonzero((ids == 0) & (x <= 0.0))
+    CUBOID = 7
+    read = _perceived(seen_target, [(column, CUBOID), (rest, CUBOID)])
+    by_colour_alone = ExplainConfig(class_fit_slack=-1.0, max_rounds=0)  # no other stage
+    out = explain_inventory(read, inventory, NO_MODELS, explain=by_colour_alone)
+    assert _near_truth(out, target), [(d.class_index, d.pose.position) for d in out.objects]

@@ -154,18 +154,11 @@ def test_two_stacked_cubes_of_different_colour_are_told_apart_from_a_cuboid():
     assert [h.class_index for h in results["single"]] == [7]
 
 
-def test_a_fit_floating_over_nothing_is_lowered_onto_the_table():
-    """An upright cylinder whose top is hidden under a block slides along its axis at no cost
-    to the fit; raised 12 mm with nothing under its foot, it is put back on the table, and
-    the block on top, which rests on the cylinder, stays where it is."""
-    from dataclasses import replace
-
-    from scipy.spatial import cKDTree
-
+def _a_cube_on_a_cylinder_fitted():
+    """An upright cylinder with a cube on top, seen by one camera, each block fitted on its own
+    points: the fused cloud, the two fits and their true positions."""
     from perception.scenes import _rested
-    from scl.core.geometry import Pose
     from scl.core.scene import ObjectSpec, SceneSpec
-    from scl.perception.refine import settle_unsupported
 
     scene = SceneSpec(
         (
@@ -184,11 +177,29 @@ def test_a_fit_floating_over_nothing_is_lowered_onto_the_table():
         hyps.append(
             fit_hypothesis(cloud, idx, np.eye(8)[obj.class_index], None, views, cfg, seed=1)
         )
-    truth = [h.fit.pose.position_array.copy() for h in hyps]
-    raised = Pose.from_arrays(truth[0] + [0, 0, 0.012], hyps[0].fit.pose.orientation_array)
-    hyps[0] = replace(
-        hyps[0], fit=replace(hyps[0].fit, pose=raised, T_world_object=raised.as_matrix())
-    )
+    return cloud, hyps, [h.fit.pose.position_array.copy() for h in hyps]
+
+
+def _moved_up(h, dz_m: float):
+    from dataclasses import replace
+
+    from scl.core.geometry import Pose
+
+    position = h.fit.pose.position_array + np.array([0.0, 0.0, dz_m])
+    pose = Pose.from_arrays(position, h.fit.pose.orientation_array)
+    return replace(h, fit=replace(h.fit, pose=pose, T_world_object=pose.as_matrix()))
+
+
+def test_a_fit_floating_over_nothing_is_lowered_onto_the_table():
+    """An upright cylinder whose top is hidden under a block slides along its axis at no cost
+    to the fit; raised 12 mm with nothing under its foot, it is put back on the table, and
+    the block on top, which rests on the cylinder, stays where it is."""
+    from scipy.spatial import cKDTree
+
+    from scl.perception.refine import settle_unsupported
+
+    cloud, hyps, truth = _a_cube_on_a_cylinder_fitted()
+    hyps[0] = _moved_up(hyps[0], 0.012)
     tree = cKDTree(cloud.points_world)
     settled, moved = settle_unsupported(cloud, hyps, RefineConfig(), tree)
     assert moved
@@ -196,3 +207,35 @@ def test_a_fit_floating_over_nothing_is_lowered_onto_the_table():
     assert np.allclose(settled[1].fit.pose.position_array, truth[1])
     _, moved_again = settle_unsupported(cloud, settled, RefineConfig(), tree)
     assert not moved_again  # both rest on something now
+
+
+def test_a_fit_standing_in_the_block_below_is_raised_onto_it():
+    """A block seen from the side slides down into its support; 8 mm into the cylinder, the
+    cube is put back on the cylinder's top, which stays where it is."""
+    from scipy.spatial import cKDTree
+
+    from scl.perception.refine import settle_unsupported
+
+    cloud, hyps, truth = _a_cube_on_a_cylinder_fitted()
+    hyps[1] = _moved_up(hyps[1], -0.008)
+    tree = cKDTree(cloud.points_world)
+    settled, moved = settle_unsupported(cloud, hyps, RefineConfig(), tree)
+    assert moved
+    assert abs(settled[1].fit.pose.position_array[2] - truth[1][2]) < 0.002
+    assert np.allclose(settled[0].fit.pose.position_array, truth[0])
+
+
+def test_both_blocks_of_a_raised_column_settle_from_the_lowest_foot_up():
+    """The cylinder raised 10 mm and the cube on it raised with it: the cylinder goes back
+    to the table first, then the cube onto where the cylinder's top now is."""
+    from scipy.spatial import cKDTree
+
+    from scl.perception.refine import settle_unsupported
+
+    cloud, hyps, truth = _a_cube_on_a_cylinder_fitted()
+    hyps = [_moved_up(h, 0.010) for h in hyps]
+    tree = cKDTree(cloud.points_world)
+    settled, moved = settle_unsupported(cloud, hyps, RefineConfig(), tree)
+    assert moved
+    for h, z in zip(settled, truth, strict=True):
+        assert abs(h.fit.pose.position_array[2] - z[2]) < 0.002

@@ -80,8 +80,11 @@ class ExplainConfig:
         colour_point_match, colour_point_margin: a point belongs to the inventory block whose
             chromaticity is nearest to its own, when it is within ``colour_point_match`` of
             it and every other block's is at least ``colour_point_margin`` farther.
-        colour_gain: the reading by colour is taken when it leaves the class counts at least as
-            close to the inventory and explains more points, by at least this share of them.
+        colour_gain, colour_count_slack: the reading by colour is taken when it leaves the
+            class counts as close to the inventory and explains more points, by at least
+            ``colour_gain`` of them; or when it brings the counts closer and explains at most
+            ``colour_count_slack`` of them fewer (a cube read as a cuboid takes a few of its
+            neighbour's points, which the neighbour explains as well).
         max_rounds: count-repair rounds (each takes at most one hypothesis).
         explained_slack: a hypothesis may explain this share fewer of the points than what it
             replaces.
@@ -109,6 +112,7 @@ class ExplainConfig:
     colour_point_match: float = 0.02
     colour_point_margin: float = 0.01
     colour_gain: float = 0.02
+    colour_count_slack: float = 0.01
     max_rounds: int = 6
     explained_slack: float = 0.03
     min_inliers: float = 0.8
@@ -266,8 +270,9 @@ class _Search:
         ``colour_point_match`` and by ``colour_point_margin`` clear of every other block's);
         the largest connected cluster of each block's points is fitted with that block's class.
         The detections whose points the colour fits own for the most part give way to them; the
-        rest stay. The reading is taken when its class counts are at least as close to the
-        inventory and it explains more of the points (``colour_gain``): a wall of like blocks
+        rest stay. The reading is taken when its class counts are as close to the inventory and
+        it explains more of the points (``colour_gain``), or when its counts are closer and it
+        explains about as many (``colour_count_slack``): a wall of like blocks
         whose detections each straddle two of them, a cube and a cuboid of one column read as
         each other. Without colours (one colour for all, or one per class) nothing changes.
         """
@@ -307,12 +312,14 @@ class _Search:
         reading = [*kept, *fits]
         if self.distance(reading) > self.distance(hyps):
             return None
+        closer = self.distance(reading) < self.distance(hyps)
         if not self._apart(_Change(reading, tuple(fits), 1.0)):
             return None
         everything = np.union1d(np.flatnonzero(taken), _all(hyps))
         before = self._explained_all(hyps, everything)
         after = self._explained_all(reading, everything)
-        if after < before + ecfg.colour_gain * len(everything):
+        wanted = -ecfg.colour_count_slack if closer else ecfg.colour_gain
+        if after < before + wanted * len(everything):
             return None
         return reading
 

@@ -30,9 +30,13 @@ Each round starts with **support** (:func:`settle_unsupported`): a block rests o
 on another block. An upright cylinder or cuboid whose top is hidden under the block above and
 whose foot is hidden by the table slides along its axis at no cost to the fit, and a segment
 that holds a bit of the block above pulls it up by millimetres to centimetres; the fit then
-floats with nothing under its foot. Such a fit is lowered onto the highest support below it
-(the table, another block's top, or seen points) when the lowered pose explains nearly as
-many points no other block explains; what it let go of becomes a leftover in the same round.
+floats with nothing under its foot (the foot of its sides then shows under it, unexplained:
+that is no support). A block seen only from the side between two others slides the other way,
+into the block below. Such a fit is moved onto the nearest support, the table or another
+block's top, lowered or raised out of the block it stands in, when the moved pose explains
+nearly as many points no other block explains; the lowest feet go first, so that a block
+settles on where its support now is, and what a fit let go of becomes a leftover in the same
+round.
 
 The result is a list of :class:`Hypothesis` with final point sets, classes and poses.
 """
@@ -84,7 +88,9 @@ class RefineConfig:
         colour_min_inliers: each part's fit must explain this share of its points.
         support_tolerance_m: a foot this close to the table or to another block's top rests
             on it.
-        support_max_drop_m: an unsupported fit is lowered by at most this much.
+        support_max_drop_m, support_max_rise_m: an unsupported fit is lowered by at most
+            ``support_max_drop_m``, or raised by at most ``support_max_rise_m`` out of a
+            block it stands in.
         support_min_points: seen points under a foot (inside its footprint) that support it.
         support_keep_share: the lowered pose must explain at least this share of the points
             only the raised one explained.
@@ -109,6 +115,7 @@ class RefineConfig:
     colour_min_inliers: float = 0.8
     support_tolerance_m: float = 0.003
     support_max_drop_m: float = 0.035
+    support_max_rise_m: float = 0.015
     support_min_points: int = 15
     support_keep_share: float = 0.8
 
@@ -370,18 +377,19 @@ class FitExtent:
         return bool(np.all(hi - lo >= margin_m))
 
 
-def _supported(
+def _support(
     k: int, extents: list[FitExtent], cloud: FusedCloud, own: NDArray[np.intp], cfg: RefineConfig
-) -> bool:
-    """Whether fit ``k``'s foot rests on something: the table, another fit's top, or seen
-    points (not its own) inside its footprint just under its foot."""
+) -> str | None:
+    """What fit ``k``'s foot rests on: ``"block"`` (the table or another fit's top),
+    ``"points"`` (seen points, not its own, inside its footprint just under its foot: a block
+    no fit explains, or the foot of its own sides when it was raised), or ``None``."""
     e = extents[k]
     tol = cfg.support_tolerance_m
     if e.bottom_m <= tol:
-        return True
+        return "block"
     for j, other in enumerate(extents):
         if j != k and abs(other.top_m - e.bottom_m) <= tol and e.overlaps(other, 0.004):
-            return True
+            return "block"
     inner = e.box_xy + np.array([0.005, 0.005, -0.005, -0.005])
     p = cloud.points_world
     under = (
@@ -393,14 +401,22 @@ def _supported(
         & (p[:, 2] <= e.bottom_m + 0.0015)
     )
     under[own] = False
-    return int(np.count_nonzero(under)) >= cfg.support_min_points
+    return "points" if int(np.count_nonzero(under)) >= cfg.support_min_points else None
+
+
+def _shifted(h: Hypothesis, dz_m: float) -> Hypothesis:
+    """``h`` moved vertically by ``dz_m``."""
+    position = h.fit.pose.position_array + np.array([0.0, 0.0, dz_m])
+    pose = Pose.from_arrays(position, h.fit.pose.orientation_array)
+    return replace(h, fit=replace(h.fit, T_world_object=pose.as_matrix(), pose=pose))
 
 
 def settle_unsupported(
     cloud: FusedCloud, hyps: list[Hypothesis], cfg: RefineConfig, tree: cKDTree
 ) -> tuple[list[Hypothesis], bool]:
-    """Lower fits that float with nothing under their foot onto the highest support below
-    (see the module docstring); ``(hypotheses, whether any moved)``."""
+    """Put fits with nothing under their foot onto the nearest support (see the module
+    docstring), from the lowest foot up so that a block settles on where its support now
+    is; ``(hypotheses, whether any moved)``."""
     if not hyps:
         return hyps, False
     sets, _ = explained_sets(cloud, hyps, cfg.ownership_m, tree)
@@ -410,27 +426,33 @@ def settle_unsupported(
     extents = [FitExtent.of(h) for h in hyps]
     out = list(hyps)
     moved = False
-    for k, h in enumerate(hyps):
+    for k in sorted(range(len(hyps)), key=lambda k: extents[k].bottom_m):
         e = extents[k]
-        if _supported(k, extents, cloud, sets[k], cfg):
+        support = _support(k, extents, cloud, sets[k], cfg)
+        if support == "block":
             continue
         others = count.copy()
         others[sets[k]] -= 1
         novel = int(np.count_nonzero(others[sets[k]] == 0))
+        # On seen points, a move must explain more: the foot of the fit's own sides.
+        wanted = novel + cfg.support_min_points if support else cfg.support_keep_share * novel
         heights = [0.0] + [
             o.top_m for j, o in enumerate(extents) if j != k and e.overlaps(o, 0.004)
         ]
-        below = sorted(
-            (z for z in heights if e.bottom_m - cfg.support_max_drop_m <= z < e.bottom_m),
-            reverse=True,
+        reachable = (
+            z
+            for z in heights
+            if -cfg.support_max_drop_m <= z - e.bottom_m <= cfg.support_max_rise_m
         )
-        for z in below:
-            position = h.fit.pose.position_array - np.array([0.0, 0.0, e.bottom_m - z])
-            pose = Pose.from_arrays(position, h.fit.pose.orientation_array)
-            lowered = replace(h, fit=replace(h.fit, T_world_object=pose.as_matrix(), pose=pose))
-            (idx,), _ = explained_sets(cloud, [lowered], cfg.ownership_m, tree)
-            if np.count_nonzero(others[idx] == 0) >= cfg.support_keep_share * novel:
-                out[k] = lowered
+        for z in sorted(reachable, key=lambda z: abs(z - e.bottom_m)):
+            settled = _shifted(out[k], z - e.bottom_m)
+            (idx,), _ = explained_sets(cloud, [settled], cfg.ownership_m, tree)
+            if np.count_nonzero(others[idx] == 0) >= wanted:
+                out[k] = settled
+                extents[k] = FitExtent.of(settled)
+                count[sets[k]] -= 1
+                count[idx] += 1
+                sets[k] = idx
                 moved = True
                 break
     return out, moved
