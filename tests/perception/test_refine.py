@@ -180,12 +180,13 @@ def _a_cube_on_a_cylinder_fitted():
     return cloud, hyps, [h.fit.pose.position_array.copy() for h in hyps]
 
 
-def _moved_up(h, dz_m: float):
+def _moved(h, offset_m):
+    """``h`` translated by ``offset_m`` (x, y, z)."""
     from dataclasses import replace
 
     from scl.core.geometry import Pose
 
-    position = h.fit.pose.position_array + np.array([0.0, 0.0, dz_m])
+    position = h.fit.pose.position_array + np.asarray(offset_m, dtype=np.float64)
     pose = Pose.from_arrays(position, h.fit.pose.orientation_array)
     return replace(h, fit=replace(h.fit, pose=pose, T_world_object=pose.as_matrix()))
 
@@ -199,7 +200,7 @@ def test_a_fit_floating_over_nothing_is_lowered_onto_the_table():
     from scl.perception.refine import settle_unsupported
 
     cloud, hyps, truth = _a_cube_on_a_cylinder_fitted()
-    hyps[0] = _moved_up(hyps[0], 0.012)
+    hyps[0] = _moved(hyps[0], (0, 0, 0.012))
     tree = cKDTree(cloud.points_world)
     settled, moved = settle_unsupported(cloud, hyps, RefineConfig(), tree)
     assert moved
@@ -217,7 +218,7 @@ def test_a_fit_standing_in_the_block_below_is_raised_onto_it():
     from scl.perception.refine import settle_unsupported
 
     cloud, hyps, truth = _a_cube_on_a_cylinder_fitted()
-    hyps[1] = _moved_up(hyps[1], -0.008)
+    hyps[1] = _moved(hyps[1], (0, 0, -0.008))
     tree = cKDTree(cloud.points_world)
     settled, moved = settle_unsupported(cloud, hyps, RefineConfig(), tree)
     assert moved
@@ -233,9 +234,23 @@ def test_both_blocks_of_a_raised_column_settle_from_the_lowest_foot_up():
     from scl.perception.refine import settle_unsupported
 
     cloud, hyps, truth = _a_cube_on_a_cylinder_fitted()
-    hyps = [_moved_up(h, 0.010) for h in hyps]
+    hyps = [_moved(h, (0, 0, 0.010)) for h in hyps]
     tree = cKDTree(cloud.points_world)
     settled, moved = settle_unsupported(cloud, hyps, RefineConfig(), tree)
     assert moved
     for h, z in zip(settled, truth, strict=True):
         assert abs(h.fit.pose.position_array[2] - z[2]) < 0.002
+
+
+def test_final_ownership_suppresses_duplicates_unless_told_the_fits_are_apart():
+    """Two fits of one cylinder 1.5 mm apart: by default one is suppressed; with
+    ``suppress=False`` (the inventory search judged its blocks apart already) both stay and
+    share the points by nearness."""
+    from scl.perception.refine import finalize_ownership
+
+    cloud, hyps, _ = _a_cube_on_a_cylinder_fitted()
+    three = [*hyps, _moved(hyps[0], (0.0015, 0, 0))]
+    assert len(finalize_ownership(cloud, three)) == 2
+    kept = finalize_ownership(cloud, three, suppress=False)
+    assert len(kept) == 3
+    assert len(np.intersect1d(kept[0].indices, kept[2].indices)) == 0

@@ -568,10 +568,11 @@ class _Search:
     # -- the result ---------------------------------------------------------------------------
 
     def result(self, hyps: list[Hypothesis]) -> PerceptionResult:
-        """The hypotheses as a :class:`PerceptionResult`: final ownership, then every object
+        """The hypotheses as a :class:`PerceptionResult`: final ownership (no duplicate
+        suppression: every change was judged apart from the others), then every object
         classified again on what it owns (for its embedding); the class stays the one the
         inventory reconciliation chose."""
-        hyps = finalize_ownership(self.cloud, hyps, self.refine, self.tree)
+        hyps = finalize_ownership(self.cloud, hyps, self.refine, self.tree, suppress=False)
         probs, embs = classify_point_sets(
             self.models, self.cloud, [h.indices for h in hyps], self.cfg
         )

@@ -527,13 +527,21 @@ def finalize_ownership(
     hyps: list[Hypothesis],
     config: RefineConfig | None = None,
     tree: cKDTree | None = None,
+    *,
+    suppress: bool = True,
 ) -> list[Hypothesis]:
-    """Duplicate suppression and ownership once more, so that point sets match the poses."""
+    """Duplicate suppression (unless ``suppress`` is false: hypotheses already judged apart,
+    of which a thin block between two others would lose its points to their meshes) and
+    ownership once more, so that point sets match the poses."""
     cfg = config or RefineConfig()
     if not hyps or len(cloud) == 0:
         return []
     tree = tree if tree is not None else cKDTree(cloud.points_world)
-    hyps, owner = _own(cloud, hyps, cfg, tree)
+    if suppress:
+        hyps, owner = _own(cloud, hyps, cfg, tree)
+    else:
+        sets, dists = explained_sets(cloud, hyps, cfg.ownership_m, tree)
+        owner = ownership(len(cloud), sets, dists)
     final = []
     for k, h in enumerate(hyps):
         idx = np.flatnonzero(owner == k)
