@@ -120,6 +120,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--start", type=int, default=0, help="first scene index")
     parser.add_argument("--sensors", default="realistic")
     parser.add_argument("--colors", default="random")
+    parser.add_argument(
+        "--family", default="algorithm1", choices=("algorithm1", "compact", "mixed")
+    )
     parser.add_argument("--execute", action="store_true", help="also build in open loop")
     parser.add_argument("--match-mm", type=float, default=15.0)
     parser.add_argument("--pose-mm", type=float, default=4.0)
@@ -132,14 +135,14 @@ def main(argv: list[str] | None = None) -> int:
     from scl.data.seeds import scene_seed
     from scl.pipeline import MethodModels, plan_from_observations
     from scl.run import Sensing, build, render_scene
-    from scl.scenes.generator import GeneratorConfig, StructureGenerator
+    from scl.scenes.compact import make_generator
     from scl.scenes.initial import generate_initial_layout
 
     torch.set_num_threads(1)
     models = MethodModels.load(args.weights)
     scenes = []
     totals: Counter = Counter()
-    with StructureGenerator(GeneratorConfig(objects=(8, 10), levels=(3, 3))) as gen:
+    with make_generator(args.family) as gen:
         for i in range(args.start, args.start + args.scenes):
             t0 = time.perf_counter()
             s, split = args.seed, args.split
@@ -183,6 +186,7 @@ def main(argv: list[str] | None = None) -> int:
         "seed": args.seed,
         "sensors": args.sensors,
         "colors": args.colors,
+        "family": args.family,
         "blocks": n,
         "stages": {k: totals.get(k, 0) for k in (*STAGES, "planned right") if totals.get(k)},
         "scenes": scenes,

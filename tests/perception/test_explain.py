@@ -276,3 +276,23 @@ def test_a_cube_read_as_a_cuboid_reaching_into_its_support_is_read_again_by_its_
     by_colour_alone = ExplainConfig(class_fit_slack=-1.0, max_rounds=0)  # no other stage
     out = explain_inventory(read, inventory, NO_MODELS, explain=by_colour_alone)
     assert _near_truth(out, target), [(d.class_index, d.pose.position) for d in out.objects]
+
+
+def test_colour_fits_replace_the_detections_whose_points_they_own_for_the_most_part():
+    """The reading by colour: a detection gives way to the colour fits when they own more than
+    half of its points, and stays otherwise."""
+    from types import SimpleNamespace
+
+    from scl.perception.explain import _giving_way
+
+    def hyp(indices):
+        return SimpleNamespace(indices=np.asarray(indices, dtype=np.intp))
+
+    straddling, aside = hyp(range(0, 10)), hyp(range(20, 30))
+    fit = hyp(range(4, 16))  # 6 of the straddling detection's 10 points, none of the other's
+    reading, taken = _giving_way([straddling, aside], [fit], 40)
+    assert [id(h) for h in reading] == [id(aside), id(fit)]
+    assert np.flatnonzero(taken).tolist() == list(range(4, 16))
+    fit = hyp(range(6, 16))  # 4 of 10: the detection stays beside the fit
+    reading, _ = _giving_way([straddling, aside], [fit], 40)
+    assert [id(h) for h in reading] == [id(straddling), id(aside), id(fit)]

@@ -270,11 +270,13 @@ class _Search:
         ``colour_point_match`` and by ``colour_point_margin`` clear of every other block's);
         the largest connected cluster of each block's points is fitted with that block's class.
         The detections whose points the colour fits own for the most part give way to them; the
-        rest stay. The reading is taken when its class counts are as close to the inventory and
-        it explains more of the points (``colour_gain``), or when its counts are closer and it
-        explains about as many (``colour_count_slack``): a wall of like blocks
-        whose detections each straddle two of them, a cube and a cuboid of one column read as
-        each other. Without colours (one colour for all, or one per class) nothing changes.
+        rest stay. A colour fit that stands in another block is left out, the one with the
+        fewest points first, until the rest stand apart. The reading is taken when its class
+        counts are as close to the inventory and it explains more of the points
+        (``colour_gain``), or when its counts are closer and it explains about as many
+        (``colour_count_slack``). It mends a wall of like blocks whose detections each straddle
+        two of them, and a cube and a cuboid of one column read as each other. Without colours
+        (one colour for all, or one per class) nothing changes.
         """
         ecfg = self.ecfg
         colours = [d.chromaticity for d in inventory]
@@ -303,18 +305,21 @@ class _Search:
             h = self._fit(cluster, block.class_index, None, anchored=True)
             if h is not None and self._good(h):
                 fits.append(h)
+        # A fit that stands in another block goes, the least seen first (a block seen by a
+        # few points fits anywhere along its hidden faces), until the rest stand apart.
+        while fits:
+            reading, taken = _giving_way(hyps, fits, len(self.cloud))
+            clashing = [
+                k for k, h in enumerate(fits) if not self._apart(_Change(reading, (h,), 1.0))
+            ]
+            if not clashing:
+                break
+            del fits[min(clashing, key=lambda k: len(fits[k].indices))]
         if not fits:
             return None
-        taken = np.zeros(len(self.cloud), dtype=bool)
-        for h in fits:
-            taken[h.indices] = True
-        kept = [h for h in hyps if np.mean(taken[h.indices]) < 0.5]
-        reading = [*kept, *fits]
         if self.distance(reading) > self.distance(hyps):
             return None
         closer = self.distance(reading) < self.distance(hyps)
-        if not self._apart(_Change(reading, tuple(fits), 1.0)):
-            return None
         everything = np.union1d(np.flatnonzero(taken), _all(hyps))
         before = self._explained_all(hyps, everything)
         after = self._explained_all(reading, everything)
@@ -597,6 +602,18 @@ class _Search:
                 )
             )
         return replace(self.perceived, objects=objects, segments=[h.indices for h in hyps])
+
+
+def _giving_way(
+    hyps: list[Hypothesis], fits: list[Hypothesis], n_points: int
+) -> tuple[list[Hypothesis], NDArray[np.bool_]]:
+    """The reading of ``fits`` in place of the hypotheses whose points they own for the most
+    part (the others stay), and the mask of the points the fits own."""
+    taken = np.zeros(n_points, dtype=bool)
+    for h in fits:
+        taken[h.indices] = True
+    kept = [h for h in hyps if np.mean(taken[h.indices]) < 0.5]
+    return [*kept, *fits], taken
 
 
 def _sink_m(class_index: int, T_world_object: NDArray[np.float64]) -> float:
