@@ -241,7 +241,7 @@ def tiny_dataset(tmp_path_factory):
     root = tmp_path_factory.mktemp("graphs")
     data = root / "data"
     settings = DatasetSettings(
-        num_scenes=3, seed=5, objects=(4, 5), levels=(2, 2), resolution=128, initial=False
+        num_scenes=3, seed=5, objects=(4, 5), levels=(2, 2), resolution=128, initial=True
     )
     generate_dataset(data, settings, progress=False)
     torch.manual_seed(0)
@@ -295,6 +295,25 @@ def test_perceived_features_with_mask_oracle(tiny_dataset):
         PerceivedFeatures(str(classifier)).scene_graph(data, 1)
 
 
+def test_perceived_features_can_read_the_target_against_the_inventory(tiny_dataset):
+    """With a sensor preset, the target (and with the inventory, the initial scene too) is
+    seen through it, and the target read against the blocks perceived on the table, as the
+    method plans; the default source's description, and so its cache key, stays as before."""
+    from dataclasses import replace
+
+    data, classifier = tiny_dataset
+    seen = PerceivedFeatures(str(classifier), None, "masks", "test", sensors="realistic")
+    method = replace(seen, inventory=True)
+    for source in (seen, method):
+        g = source.scene_graph(data, 1)
+        assert g.num_nodes >= 1
+        assert set(g.node_ids.tolist()) <= set(g.gt_ids.tolist()) | {-1}
+    assert method.describe()["inventory"] is True and method.describe()["sensors"] == "realistic"
+    assert not {"sensors", "inventory"} & set(PerceivedFeatures(str(classifier)).describe())
+    with pytest.raises(ValueError, match="sensor preset"):
+        replace(method, sensors=None).scene_graph(data, 1)
+
+
 def test_cli_train_and_evaluate_graph(tiny_dataset, tmp_path, capsys):
     data, classifier = tiny_dataset
     out = tmp_path / "dep.safetensors"
@@ -324,6 +343,9 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     rc = main(["evaluate-graph", "--data", str(tmp_path), "--weights", str(tmp_path / "no")])
     err = capsys.readouterr().err
     assert rc == 1 and "missing weights" in err and err.count("\n") == 1
+    rc = main(["evaluate-graph", "--data", str(tmp_path), "--inventory"])
+    err = capsys.readouterr().err
+    assert rc == 1 and "--inventory needs --sensors" in err and err.count("\n") == 1
     rc = main(["train", "dependency", "--data", str(tmp_path), "--out", str(tmp_path / "x.pt"),
                "--features", "gt", "--classifier", str(tmp_path / "none")])  # fmt: skip
     assert rc == 2 and "must end in .safetensors" in capsys.readouterr().err

@@ -92,8 +92,8 @@ class RefineConfig:
             ``support_max_drop_m``, or raised by at most ``support_max_rise_m`` out of a
             block it stands in.
         support_min_points: seen points under a foot (inside its footprint) that support it.
-        support_keep_share: the lowered pose must explain at least this share of the points
-            only the raised one explained.
+        support_keep_share: the moved pose must explain at least this share of the points
+            only the fit explained where it was.
     """
 
     rounds: int = 2
@@ -434,7 +434,8 @@ def settle_unsupported(
         others = count.copy()
         others[sets[k]] -= 1
         novel = int(np.count_nonzero(others[sets[k]] == 0))
-        # On seen points, a move must explain more: the foot of the fit's own sides.
+        # Held up by seen points, a fit moves only where it explains more of them (they may
+        # be the foot of its own sides); with nothing under it, where it explains about as many.
         wanted = novel + cfg.support_min_points if support else cfg.support_keep_share * novel
         heights = [0.0] + [
             o.top_m for j, o in enumerate(extents) if j != k and e.overlaps(o, 0.004)

@@ -49,29 +49,60 @@ def _weights(path: str | None, name: str, flag: str) -> str:
     return str(p)
 
 
-def feature_source(args: argparse.Namespace, noise_seed: int):
-    """The :class:`~scl.training.graph_data.NodeFeatureSource` the options ask for."""
+def feature_source(
+    args: argparse.Namespace,
+    noise_seed: int,
+    sensors: str | None = None,
+    inventory: bool = False,
+):
+    """The :class:`~scl.training.graph_data.NodeFeatureSource` the options ask for
+    (``sensors``, ``inventory``: those of ``scl evaluate-graph``)."""
     from scl.training.graph_data import GroundTruthFeatures, PerceivedFeatures
 
     classifier = _weights(args.classifier, "classifier.safetensors", "--classifier")
     label = args.weights_label or ("given" if args.classifier else "shipped")
     if args.features == "gt":
+        if sensors or inventory:
+            raise SclError("--sensors and --inventory are for --features perceived")
         return GroundTruthFeatures(classifier, label, noise_seed=noise_seed)
+    if inventory and not sensors:
+        raise SclError("--inventory needs --sensors (the preset both scenes are seen through)")
     segmenter = None
     if args.oracle == "none":
         segmenter = _weights(args.segmenter, "segmenter.safetensors", "--segmenter")
     return PerceivedFeatures(
-        classifier, segmenter, args.oracle, weights_label=label, noise_seed=noise_seed
+        classifier,
+        segmenter,
+        args.oracle,
+        weights_label=label,
+        noise_seed=noise_seed,
+        sensors=sensors,
+        inventory=inventory,
     )
 
 
 def _add_feature_options(p: argparse.ArgumentParser, train: bool) -> None:
     if not train:  # `train` already has --workers / --noise-seed
+        from scl.sim.sensors import SENSOR_PRESETS
+
         p.add_argument(
             "--workers", type=positive_int, default=1, help="feature-extraction processes"
         )
         p.add_argument(
             "--noise-seed", type=base_seed, default=EVAL_NOISE_SEED, help="sensor-noise stream"
+        )
+        p.add_argument(
+            "--sensors",
+            choices=tuple(SENSOR_PRESETS),
+            default=None,
+            help="perceived features: see the renders through this sensor preset (noise and "
+            "calibration error) instead of the training data's default depth noise",
+        )
+        p.add_argument(
+            "--inventory",
+            action="store_true",
+            help="perceived features: interpret the target against the blocks perceived in its "
+            "initial scene, as the method plans (needs --sensors)",
         )
     p.add_argument("--features", choices=("perceived", "gt"), default="perceived")
     p.add_argument("--classifier", help="classifier weights (default: shipped)")
@@ -279,7 +310,7 @@ def run_evaluate_graph(args: argparse.Namespace) -> int:
     except (OSError, ValueError, KeyError) as exc:
         raise SclError(f"{weights}: cannot load dependency weights ({exc})") from None
     threshold = predictor.threshold if args.threshold is None else args.threshold
-    source = feature_source(args, args.noise_seed)
+    source = feature_source(args, args.noise_seed, args.sensors, args.inventory)
     progress = not (args.quiet or args.json)
     report: dict[str, Any] = {
         "format": "scl.graph-evaluation/1",

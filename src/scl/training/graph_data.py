@@ -240,6 +240,11 @@ class PerceivedFeatures:
         weights_label: How to describe the weights (``"shipped"``, ``"development stand-in"``).
         noise_seed: Sensor-noise stream.
         seed: Seeds perception's sampling.
+        sensors: ``None``: the project's default depth noise on the stored renders (the
+            training data's); a preset of :data:`scl.sim.sensors.SENSOR_PRESETS` (noise and
+            calibration error, as ``scl evaluate-perception`` sees the renders).
+        inventory: the target interpreted against the blocks perceived in its initial scene
+            (:func:`scl.perception.explain.explain_inventory`), as the method plans from it.
     """
 
     classifier: str
@@ -248,16 +253,44 @@ class PerceivedFeatures:
     weights_label: str = "shipped"
     noise_seed: int | None = 0
     seed: int = 0
+    sensors: str | None = None
+    inventory: bool = False
 
     def describe(self) -> dict[str, Any]:
+        fields = asdict(self)
+        for name in ("sensors", "inventory"):  # the caches written before them keep their keys
+            if not fields[name]:
+                del fields[name]
         return {
             "kind": "perceived",
-            **asdict(self),
+            **fields,
             "classifier": portable_path(self.classifier),
             "segmenter": portable_path(self.segmenter),
             "classifier_sha256": _weights_digest(self.classifier),
             "segmenter_sha256": _weights_digest(self.segmenter),
         }
+
+    def _observations(self, data_dir: Path, index: int):
+        """The scenes and observations to perceive, ``{"target": (scene, observation)}``, and
+        ``"initial"`` with the inventory."""
+        if self.sensors is None:
+            if self.inventory:
+                raise ValueError("the inventory needs a sensor preset (sensors=...)")
+            return {"target": _noisy_target(data_dir, index, self.noise_seed)}
+        from scl.data.storage import DatasetPaths, read_record
+        from scl.training.data import sensed_observation
+
+        rec = read_record(DatasetPaths(Path(data_dir)), index)
+        wanted = ("target", "initial") if self.inventory else ("target",)
+        noise = self.noise_seed or 0
+        seen = {
+            which: (scene, sensed_observation(obs, self.sensors, noise, index, which))
+            for which, scene, obs in rec.observed()
+            if which in wanted
+        }
+        if set(seen) != set(wanted):
+            raise DatasetError(f"{data_dir}: record {index} lacks the {' and '.join(wanted)} views")
+        return seen
 
     def scene_graph(self, data_dir: Path, index: int) -> SceneGraph:
         from scl.perception.metrics import match_instances
@@ -267,15 +300,23 @@ class PerceivedFeatures:
             raise ValueError(f"oracle must be 'none' or 'masks', got {self.oracle!r}")
         if self.oracle == "none" and self.segmenter is None:
             raise ValueError("perceived features need a segmenter (or oracle='masks')")
-        scene, obs = _noisy_target(data_dir, index, self.noise_seed)
+        observations = self._observations(data_dir, index)
+        scene = observations["target"][0]
         models = PerceptionModels(
             _load(self.segmenter) if self.segmenter else None, _load(self.classifier)
         )
+        config = PerceptionConfig(seed=self.seed)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)
-            res = perceive_detailed(
-                obs, models, PerceptionConfig(seed=self.seed), oracle=self.oracle, scene=scene
-            )
+            perceived = {
+                which: perceive_detailed(obs, models, config, oracle=self.oracle, scene=seen)
+                for which, (seen, obs) in observations.items()
+            }
+        res = perceived["target"]
+        if self.inventory:
+            from scl.perception.explain import explain_inventory
+
+            res = explain_inventory(res, perceived["initial"].objects, models, config)
         node_ids = np.full(len(res.objects), -1, dtype=np.int64)
         if res.cloud.object_ids is not None and res.objects:
             match = match_instances(res.cloud.object_ids, res.segments)
