@@ -72,3 +72,38 @@ def test_the_arm_and_what_it_holds_keep_clear_of_occupied_space() -> None:
         assert reason is not None and "occupied" in reason
     finally:
         scene.close()
+
+
+def test_a_goal_reaching_into_a_neighbour_moves_out_of_it_as_far_as_allowed() -> None:
+    """A cube's goal 2 mm into the placed cube beside it (two perceived poses, each off by
+    a millimetre or two): moved away from it to 0.5 mm, 2.5 mm along the normal; with the
+    default limit (the gap itself) only 0.5 mm; a goal already 0.5 mm or more away stays."""
+    scene = PlanningScene(UR5eSpec(), (Pose.from_arrays([-0.5, 0, 0], [0, 0, 0, 1]),))
+    try:
+        scene.sync_objects({1: "cube"}, {1: Pose.from_arrays([0.0, 0.0, 0.015], [0, 0, 0, 1])})
+        into = Pose.from_arrays([0.028, 0.0, 0.015], [0, 0, 0, 1])
+        shift = scene.away_from("cube", into, [1], 0.0005, max_shift_m=0.004)
+        assert abs(shift[0] - 0.0025) < 0.0004 and abs(shift[1]) < 0.0002, shift
+        small = scene.away_from("cube", into, [1], 0.0005)
+        assert abs(float(np.linalg.norm(small)) - 0.0005) < 1e-6, small
+        apart = Pose.from_arrays([0.031, 0.0, 0.015], [0, 0, 0, 1])
+        assert not np.any(scene.away_from("cube", apart, [1], 0.0005, max_shift_m=0.004))
+    finally:
+        scene.close()
+
+
+def test_a_goal_reaching_into_a_block_under_it_is_lifted_onto_it() -> None:
+    """A cube's goal 1.5 mm into a cube under it (a support the plan does not name): lifted by
+    1.5 mm, onto its top; one clear of it stays; one 5 mm into it is no goal to lift (limit
+    3 mm)."""
+    scene = PlanningScene(UR5eSpec(), (Pose.from_arrays([-0.5, 0, 0], [0, 0, 0, 1]),))
+    try:
+        scene.sync_objects({1: "cube"}, {1: Pose.from_arrays([0.0, 0.0, 0.015], [0, 0, 0, 1])})
+        goal = Pose.from_arrays([0.004, 0.0, 0.0435], [0, 0, 0, 1])
+        assert abs(scene.lift_out_of("cube", goal, [1], 0.003) - 0.0015) < 0.0002
+        on_top = Pose.from_arrays([0.004, 0.0, 0.0452], [0, 0, 0, 1])
+        assert scene.lift_out_of("cube", on_top, [1], 0.003) == 0.0
+        deep = Pose.from_arrays([0.004, 0.0, 0.040], [0, 0, 0, 1])
+        assert scene.lift_out_of("cube", deep, [1], 0.003) == 0.0
+    finally:
+        scene.close()

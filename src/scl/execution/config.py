@@ -239,9 +239,15 @@ class ExecutorConfig:
     release of it (:func:`~scl.execution.order.release_blockers`)."""
     contact_clearance_m: float = 0.0005
     """A block whose goal has a face nearer than this to a placed neighbour's (a row's next
-    block, designed 0–1 mm from it) is set down that far from it instead — moved at most this
-    much, away from it — so that it slides down past the neighbour's face without scraping it
-    (``0``: at the goal itself)."""
+    block, designed 0–1 mm from it) is set down that far from it instead — moved away from it
+    — so that it slides down past the neighbour's face without scraping it (``0``: at the goal
+    itself)."""
+    contact_max_shift_m: float = 0.004
+    """How far a goal may move for that, at most. A goal perceived beside a neighbour that was
+    itself placed at a perceived goal can reach millimetres into it (each pose is about 1.5 mm
+    off under the realistic sensors); it moves out of the neighbour, up to this far, instead of
+    being refused as a goal in the neighbour. An exact plan's goals move by about
+    ``contact_clearance_m``."""
     contact_order: bool = True
     """Within that layer, and after the two above, build blocks meant to touch from the far
     end of their group towards the arm (:func:`~scl.execution.order.contact_order`)."""

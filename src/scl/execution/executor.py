@@ -628,9 +628,11 @@ class Episode(PickPlaceMixin, TwoArmMixin, RecoveryMixin):
         return translated(goal, [shift[0], shift[1], 0.0])
 
     def _beside_neighbours(self, oid: int, goal: Pose, supports: tuple[int, ...]) -> Pose:
-        """``goal`` moved away from the placed neighbours it touches to
-        ``ExecutorConfig.contact_clearance_m`` (their believed poses; supports and what is
-        not placed yet do not count)."""
+        """``goal`` moved away from the placed neighbours it touches, or reaches into, to
+        ``ExecutorConfig.contact_clearance_m`` from them, by at most
+        ``ExecutorConfig.contact_max_shift_m``, and lifted out of placed blocks under it
+        that it reaches into by as much at most (their believed poses; the plan's supports
+        and what is not placed yet do not count)."""
         gap = self.cfg.contact_clearance_m
         if gap <= 0:
             return goal
@@ -642,7 +644,14 @@ class Episode(PickPlaceMixin, TwoArmMixin, RecoveryMixin):
         if not placed:
             return goal
         self._sync_scene(0, ghosts=False)
-        shift = self.scene.away_from(self.shapes[oid], goal, placed, gap)
+        shape, limit = self.shapes[oid], self.cfg.contact_max_shift_m
+        bottom = lowest_z(shape, goal)
+        under = [o for o in placed if self.belief[o].position_array[2] < bottom]
+        lift = self.scene.lift_out_of(shape, goal, under, limit)
+        if lift > 0:  # a block under it that the plan does not name as a support
+            goal = translated(goal, [0.0, 0.0, lift])
+        beside = [o for o in placed if o not in under]
+        shift = self.scene.away_from(shape, goal, beside, gap, limit) if beside else np.zeros(2)
         if not np.any(shift):
             return goal
         return translated(goal, [float(shift[0]), float(shift[1]), 0.0])

@@ -193,15 +193,29 @@ class PlanningScene:
         return touch, [o for o in touch if near[o] < -overlap_m]
 
     def away_from(
-        self, shape: str, pose: Pose, objects: Iterable[int], gap_m: float, iterations: int = 3
+        self,
+        shape: str,
+        pose: Pose,
+        objects: Iterable[int],
+        gap_m: float,
+        max_shift_m: float | None = None,
+        iterations: int = 4,
     ) -> FloatArray:
         """The horizontal offset (world x, y; m) that moves a ``shape`` at ``pose`` until its
         faces beside ``objects`` are ``gap_m`` from theirs (zero where they are that far
-        already; contacts above or below it do not count), at most ``gap_m`` long."""
+        already; contacts above or below it do not count), at most ``max_shift_m`` long
+        (default ``gap_m``)."""
         body = self._probe_body(shape)
         targets = [self.object_bodies[o] for o in objects if o in self.object_bodies]
+        limit = gap_m if max_shift_m is None else max(max_shift_m, gap_m)
         offset = np.zeros(2)
         try:
+            if limit > gap_m and self._clearance(body, shape, pose, offset, targets, gap_m) < 0:
+                # Reaching into a neighbour, where contact normals are not to be trusted: the
+                # shortest way out along the block's own sides or away from the neighbours.
+                out = self._way_out(body, shape, pose, targets, gap_m, limit)
+                if out is not None:
+                    return out
             for _ in range(iterations):
                 T = pose.as_matrix()
                 T[:2, 3] += offset
@@ -220,13 +234,96 @@ class PlanningScene:
                 if not np.any(step):
                     break
                 offset = offset + step
-                if np.linalg.norm(offset) > gap_m:
-                    offset *= gap_m / np.linalg.norm(offset)
+                if np.linalg.norm(offset) > limit:
+                    offset *= limit / np.linalg.norm(offset)
         finally:
             p.resetBasePositionAndOrientation(
                 body, _HIDDEN, (0, 0, 0, 1), physicsClientId=self.client_id
             )
         return offset
+
+    def lift_out_of(self, shape: str, pose: Pose, objects: Iterable[int], limit_m: float) -> float:
+        """The least lift (m) that takes a ``shape`` at ``pose`` out of ``objects`` (blocks
+        under it that it reaches into), touching them at most; ``0`` where it is clear already
+        or where no lift of at most ``limit_m`` clears them."""
+        body = self._probe_body(shape)
+        targets = [self.object_bodies[o] for o in objects if o in self.object_bodies]
+        if not targets:
+            return 0.0
+
+        def clear(dz_m: float) -> bool:
+            lifted = Pose.from_arrays(
+                pose.position_array + np.array([0.0, 0.0, dz_m]), pose.orientation
+            )
+            return self._clearance(body, shape, lifted, np.zeros(2), targets, 0.0) >= -1e-4
+
+        try:
+            if clear(0.0) or not clear(limit_m):
+                return 0.0
+            lo, hi = 0.0, limit_m
+            for _ in range(10):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (lo, mid) if clear(mid) else (mid, hi)
+            return hi
+        finally:
+            p.resetBasePositionAndOrientation(
+                body, _HIDDEN, (0, 0, 0, 1), physicsClientId=self.client_id
+            )
+
+    def _clearance(
+        self,
+        body: int,
+        shape: str,
+        pose: Pose,
+        offset: FloatArray,
+        targets: list[int],
+        gap_m: float,
+    ) -> float:
+        """The least distance (m) of ``body`` (a ``shape`` at ``pose`` moved by ``offset``) to
+        ``targets``, ``gap_m`` where all are farther; negative in a target (its depth there
+        is not to be trusted)."""
+        T = pose.as_matrix()
+        T[:2, 3] += offset
+        self._put(body, self._held_com[shape], T)
+        return min((pt[8] for obj in targets for pt in self._near(body, obj, gap_m)), default=gap_m)
+
+    def _way_out(
+        self,
+        body: int,
+        shape: str,
+        pose: Pose,
+        targets: list[int],
+        gap_m: float,
+        limit_m: float,
+    ) -> FloatArray | None:
+        """The shortest horizontal offset, at most ``limit_m`` long, that puts ``body`` at least
+        about ``gap_m`` from every target: searched along the shape's own horizontal axes and
+        away from each target's centre (``None`` where none is that short)."""
+        R = pose.rotation_matrix
+        axes = [R[:2, k] for k in range(3) if np.linalg.norm(R[:2, k]) >= 0.5]  # not upright
+        directions = [s * a / np.linalg.norm(a) for a in axes for s in (1.0, -1.0)]
+        centre = pose.position_array[:2]
+        for obj in targets:
+            position, _ = p.getBasePositionAndOrientation(obj, physicsClientId=self.client_id)
+            away = centre - np.asarray(position[:2], dtype=np.float64)
+            if np.linalg.norm(away) > 1e-6:
+                directions.append(away / np.linalg.norm(away))
+        best: FloatArray | None = None
+        for d in directions:
+
+            def clear(s: float, d: FloatArray = d) -> bool:
+                offset = s * d
+                return self._clearance(body, shape, pose, offset, targets, gap_m) >= gap_m - 1e-4
+
+            if not clear(limit_m):
+                continue
+            lo, hi = 0.0, limit_m
+            for _ in range(10):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (lo, mid) if clear(mid) else (mid, hi)
+            if best is None or hi < float(np.linalg.norm(best)):
+                best = hi * d
+        return best
 
     def _probe_body(self, shape: str) -> int:
         """The body of class ``shape`` that :meth:`away_from` and :meth:`_probe` move around
