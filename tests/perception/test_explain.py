@@ -215,6 +215,17 @@ def test_a_cuboid_and_a_ccuboid_read_as_each_other_are_swapped_back_by_their_col
     assert [d.class_index for d in kept.objects] == [CCUBOID, CUBOID]
 
 
+def _a_cuboid_and_a_cube_apart() -> SceneSpec:
+    """The initial scene of the two column tests: a lying cuboid (id 0) and a cube (id 1)."""
+    return SceneSpec(
+        (
+            ObjectSpec(0, "cuboid", _rested("cuboid", "lying", (0.0, 0.08), 1.0)),
+            ObjectSpec(1, "cube", _rested("cube", "upright", (0.0, -0.08), 0.5)),
+        ),
+        (),
+    )
+
+
 def test_a_column_cut_at_the_wrong_height_is_read_again_block_by_block_from_the_colours():
     """A cube on an upright cuboid, segmented at the wrong height: the cube with the cuboid's
     top as one "cuboid", the cuboid's lower part as one "cube". The counts agree with the
@@ -226,14 +237,7 @@ def test_a_column_cut_at_the_wrong_height_is_read_again_block_by_block_from_the_
         ),
         ((1, 0),),
     )
-    initial = SceneSpec(
-        (
-            ObjectSpec(0, "cuboid", _rested("cuboid", "lying", (0.0, 0.08), 1.0)),
-            ObjectSpec(1, "cube", _rested("cube", "upright", (0.0, -0.08), 0.5)),
-        ),
-        (),
-    )
-    seen_target, t_cloud, inventory = _seen_in_colour(target, initial)
+    seen_target, t_cloud, inventory = _seen_in_colour(target, _a_cuboid_and_a_cube_apart())
     z = t_cloud.points_world[:, 2]
     block = t_cloud.object_ids >= 0
     high, low = np.flatnonzero(block & (z > 0.045)), np.flatnonzero(block & (z <= 0.045))
@@ -259,14 +263,7 @@ def test_a_cube_read_as_a_cuboid_reaching_into_its_support_is_read_again_by_its_
         ),
         ((1, 0),),
     )
-    initial = SceneSpec(
-        (
-            ObjectSpec(0, "cuboid", _rested("cuboid", "lying", (0.0, 0.08), 1.0)),
-            ObjectSpec(1, "cube", _rested("cube", "upright", (0.0, -0.08), 0.5)),
-        ),
-        (),
-    )
-    seen_target, t_cloud, inventory = _seen_in_colour(target, initial)
+    seen_target, t_cloud, inventory = _seen_in_colour(target, _a_cuboid_and_a_cube_apart())
     x = t_cloud.points_world[:, 0]
     ids = t_cloud.object_ids
     column = np.flatnonzero((ids == 1) | ((ids == 0) & (x > 0.0)))
