@@ -9,7 +9,7 @@ points within a margin. Nothing here steps a simulation.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -103,6 +103,7 @@ class PlanningScene:
         self.object_bodies: dict[int, int] = {}
         self.object_shapes: dict[int, str] = {}
         self._T_object_com: dict[int, FloatArray] = {}
+        self._centres_xy: dict[int, FloatArray] = {}  # the believed poses' origins (x, y)
         self._held_bodies: dict[tuple[int, str], int] = {}
         self._held_com: dict[str, FloatArray] = {}
         self.arm_q: list[FloatArray] = [np.zeros(6) for _ in self.arm_ids]
@@ -135,8 +136,10 @@ class PlanningScene:
                 self.object_shapes[oid] = shapes[oid]
                 self._T_object_com[oid] = T_oc
             self._put(self.object_bodies[oid], self._T_object_com[oid], pose.as_matrix())
+            self._centres_xy[oid] = pose.position_array[:2].copy()
         for oid, body in self.object_bodies.items():
             if oid not in poses:
+                self._centres_xy.pop(oid, None)
                 p.resetBasePositionAndOrientation(
                     body, _HIDDEN, (0, 0, 0, 1), physicsClientId=self.client_id
                 )
@@ -206,14 +209,16 @@ class PlanningScene:
         already; contacts above or below it do not count), at most ``max_shift_m`` long
         (default ``gap_m``)."""
         body = self._probe_body(shape)
-        targets = [self.object_bodies[o] for o in objects if o in self.object_bodies]
+        present = [o for o in objects if o in self.object_bodies]
+        targets = [self.object_bodies[o] for o in present]
         limit = gap_m if max_shift_m is None else max(max_shift_m, gap_m)
         offset = np.zeros(2)
         try:
             if limit > gap_m and self._clearance(body, shape, pose, offset, targets, gap_m) < 0:
                 # Reaching into a neighbour, where contact normals are not to be trusted: the
                 # shortest way out along the block's own sides or away from the neighbours.
-                out = self._way_out(body, shape, pose, targets, gap_m, limit)
+                centres = [self._centres_xy[o] for o in present if o in self._centres_xy]
+                out = self._way_out(body, shape, pose, targets, centres, gap_m, limit)
                 if out is not None:
                     return out
             for _ in range(iterations):
@@ -260,11 +265,7 @@ class PlanningScene:
         try:
             if clear(0.0) or not clear(limit_m):
                 return 0.0
-            lo, hi = 0.0, limit_m
-            for _ in range(10):
-                mid = 0.5 * (lo + hi)
-                lo, hi = (lo, mid) if clear(mid) else (mid, hi)
-            return hi
+            return _least(clear, limit_m)
         finally:
             p.resetBasePositionAndOrientation(
                 body, _HIDDEN, (0, 0, 0, 1), physicsClientId=self.client_id
@@ -293,19 +294,20 @@ class PlanningScene:
         shape: str,
         pose: Pose,
         targets: list[int],
+        centres_xy: list[FloatArray],
         gap_m: float,
         limit_m: float,
     ) -> FloatArray | None:
         """The shortest horizontal offset, at most ``limit_m`` long, that puts ``body`` at least
         about ``gap_m`` from every target: searched along the shape's own horizontal axes and
-        away from each target's centre (``None`` where none is that short)."""
+        away from each target's centre (``centres_xy``: the believed poses' origins; ``None``
+        where none is that short)."""
         R = pose.rotation_matrix
         axes = [R[:2, k] for k in range(3) if np.linalg.norm(R[:2, k]) >= 0.5]  # not upright
         directions = [s * a / np.linalg.norm(a) for a in axes for s in (1.0, -1.0)]
         centre = pose.position_array[:2]
-        for obj in targets:
-            position, _ = p.getBasePositionAndOrientation(obj, physicsClientId=self.client_id)
-            away = centre - np.asarray(position[:2], dtype=np.float64)
+        for other in centres_xy:
+            away = centre - other
             if np.linalg.norm(away) > 1e-6:
                 directions.append(away / np.linalg.norm(away))
         best: FloatArray | None = None
@@ -317,12 +319,9 @@ class PlanningScene:
 
             if not clear(limit_m):
                 continue
-            lo, hi = 0.0, limit_m
-            for _ in range(10):
-                mid = 0.5 * (lo + hi)
-                lo, hi = (lo, mid) if clear(mid) else (mid, hi)
-            if best is None or hi < float(np.linalg.norm(best)):
-                best = hi * d
+            s = _least(clear, limit_m)
+            if best is None or s < float(np.linalg.norm(best)):
+                best = s * d
         return best
 
     def _probe_body(self, shape: str) -> int:
@@ -496,3 +495,13 @@ class PlanningScene:
                         if self._near(x, y, margin_m):
                             return False
         return True
+
+
+def _least(clear: Callable[[float], bool], limit: float, steps: int = 10) -> float:
+    """The least ``s`` in ``(0, limit]`` with ``clear(s)``, to ``limit / 2**steps``, by
+    bisection (``clear(limit)`` holds, and ``clear`` holds beyond wherever it holds)."""
+    lo, hi = 0.0, limit
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if clear(mid) else (mid, hi)
+    return hi
