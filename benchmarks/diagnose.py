@@ -8,14 +8,18 @@ failed it:
 1. ``target missed``      no target detection within ``--match-mm`` of it (detections and
                           blocks matched by a minimum-cost assignment on position);
 2. ``target class``       its detection has another class;
-3. ``target pose``        its detection is off by more than ``--pose-mm`` (position);
+3. ``target pose``        its detection is off by more than ``--pose-mm`` (position) or
+                          turned by more than the scorer allows (symmetry-aware
+                          orientation error, CONTRACT.md §7);
 4. ``not planned``        no plan step places its detection (no initial partner of the class);
 5. ``pick wrong``         the step's initial detection is not within ``--match-mm`` of a
                           block of its class in the initial scene;
 6. ``order``              a block it rests on (ground truth) is placed after it, or not at all;
 7. ``execution``          everything before was right and it is not in place after the episode;
 
-and ``in place`` otherwise. The counts say which stage to work on. This is a development tool:
+and ``in place`` otherwise; with ``--execute`` a block the robot left in place is ``in place``
+whatever went wrong before (the executor's own order may mend a wrong one). The counts say
+which stage to work on. This is a development tool:
 it reads the scene files' truth to judge, so run it on the ``test`` stream, never on the
 held-out one (``docs/held-out.md``); it refuses ``heldout``.
 
@@ -38,6 +42,8 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from scl.core.provenance import git_commit, portable_command
+from scl.execution.result import IN_PLACE_ORIENTATION
+from scl.objects.symmetry import symmetric_orientation_error
 
 STAGES = (
     "target missed",
@@ -84,9 +90,13 @@ def account(target, initial, outcome, in_place: list[bool] | None, match_m: floa
         det = dets[d]
         row["position_error_mm"] = 1000 * float(np.linalg.norm(det.pose.position_array - t_xyz[k]))
         row["detected_as"] = det.class_index
+        row["orientation_error_sym"] = symmetric_orientation_error(
+            obj.shape, det.pose.orientation_array, obj.pose.orientation_array
+        )
+        turned = row["orientation_error_sym"] > IN_PLACE_ORIENTATION
         if det.class_index != obj.class_index:
             row["stage"] = "target class"
-        elif row["position_error_mm"] > 1000 * pose_m:
+        elif row["position_error_mm"] > 1000 * pose_m or turned:
             row["stage"] = "target pose"
         elif d not in steps:
             row["stage"] = "not planned"
@@ -108,6 +118,8 @@ def account(target, initial, outcome, in_place: list[bool] | None, match_m: floa
                 row["stage"] = "execution"
             else:
                 row["stage"] = "in place" if in_place is not None else "planned right"
+        if in_place is not None and in_place[k]:
+            row["stage"] = "in place"  # what went wrong on the way did not lose it
         rows.append(row)
     return rows
 

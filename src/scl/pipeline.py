@@ -35,7 +35,7 @@ from scl.perception.correspondence import (
     resting_pose,
 )
 from scl.perception.errors import PerceptionError
-from scl.perception.explain import explain_inventory
+from scl.perception.explain import explain_inventory, one_detection_per_block
 from scl.perception.occupancy import OccupancyConfig, occupied_columns
 from scl.perception.pipeline import (
     DetectedObject,
@@ -146,12 +146,14 @@ def perceive_front_end(
     adjust: Callable[[str, PerceptionResult], PerceptionResult] | None = None,
     perceived: tuple[PerceptionResult, PerceptionResult] | None = None,
 ) -> FrontEnd:
-    """Perceive both scenes, reconcile the target's classes with the inventory, pair the
-    objects (see the module docstring). ``oracle`` and ``adjust`` are for ablations wired in
-    by the world side of an evaluation: ``oracle="masks"`` segments with the simulator's masks
-    that came with rendered observations; ``adjust(which, result)`` (``which``: ``"target"`` or
-    ``"initial"``) replaces a perception result before the rest. ``perceived``: the two
-    perception results of these observations, already computed (with ``oracle``), to reuse."""
+    """Perceive both scenes, leave out the initial blocks seen twice (the initial layout's
+    blocks lie apart: :func:`~scl.perception.explain.one_detection_per_block`), reconcile the
+    target's classes with the inventory, pair the objects (see the module docstring). ``oracle``
+    and ``adjust`` are for ablations wired in by the world side of an evaluation:
+    ``oracle="masks"`` segments with the simulator's masks that came with rendered observations;
+    ``adjust(which, result)`` (``which``: ``"target"`` or ``"initial"``) replaces a perception
+    result before the rest. ``perceived``: the two perception results of these observations,
+    already computed (with ``oracle``), to reuse."""
     t0 = time.perf_counter()
     if perceived is None:
         target_result = _perceive(target_observation, models.perception, config, oracle)
@@ -161,6 +163,7 @@ def perceive_front_end(
     if adjust is not None:
         target_result = adjust("target", target_result)
         initial_result = adjust("initial", initial_result)
+    initial_result = one_detection_per_block(initial_result)
     initials = initial_result.objects
     target_result = explain_inventory(target_result, initials, models.perception, config)
     targets = target_result.objects

@@ -16,6 +16,7 @@ from scl.perception.pipeline import (
     fit_hypothesis,
 )
 from scl.perception.pose import DepthView
+from scl.perception.refine import Hypothesis
 
 from .scenes import _rested
 
@@ -293,3 +294,130 @@ def test_colour_fits_replace_the_detections_whose_points_they_own_for_the_most_p
     fit = hyp(range(6, 16))  # 4 of 10: the detection stays beside the fit
     reading, _ = _giving_way([straddling, aside], [fit], 40)
     assert [id(h) for h in reading] == [id(straddling), id(aside), id(fit)]
+
+
+def test_a_block_seen_in_parts_is_fitted_from_all_of_them():
+    """The reading by colour fits a block from every part of its colour one block could have
+    made (the two ends of a lying block with another on its middle), not from the largest
+    part alone; a part farther than the block's diameter stays out."""
+    from scl.perception.explain import _one_block
+
+    rng = np.random.default_rng(0)
+    end_a = rng.normal((0.0, 0.0, 0.0), 0.002, (60, 3))
+    end_b = rng.normal((0.045, 0.0, 0.0), 0.002, (30, 3))
+    far = rng.normal((0.2, 0.0, 0.0), 0.002, (40, 3))
+    speck = rng.normal((0.02, 0.01, 0.0), 0.001, (3, 3))
+    points = np.concatenate([end_a, end_b, far, speck])
+    labels = np.repeat([0, 1, 2, 3], [60, 30, 40, 3])
+    taken = _one_block(points, labels, reach_m=0.07, min_points=25)
+    assert taken.tolist() == [True] * 90 + [False] * 43
+    taken = _one_block(points, labels, reach_m=0.03, min_points=25)  # the ends are too far apart
+    assert taken.tolist() == [True] * 60 + [False] * 73
+    assert not _one_block(points, np.full(len(points), -1), 0.07, 25).any()
+
+
+def test_a_lying_block_split_by_the_block_across_its_middle_is_read_again_by_its_colour():
+    """A flat tcuboid with a cuboid lying across its middle, detected as two "cubes" (its two
+    ends, which the cameras see apart) and the cuboid: the reading by colour fits the tcuboid
+    from both ends."""
+    target = SceneSpec(
+        (
+            ObjectSpec(0, "tcuboid", _rested("tcuboid", "flat", (0.0, 0.0), 0.3)),
+            ObjectSpec(1, "cuboid", _rested("cuboid", "lying", (0.0, 0.0), 0.3, z_base=0.015)),
+        ),
+        ((1, 0),),
+    )
+    initial = SceneSpec(
+        (
+            ObjectSpec(0, "tcuboid", _rested("tcuboid", "flat", (0.0, 0.08), 1.0)),
+            ObjectSpec(1, "cuboid", _rested("cuboid", "lying", (0.0, -0.08), 0.5)),
+        ),
+        (),
+    )
+    seen_target, t_cloud, inventory = _seen_in_colour(target, initial)
+    ids = t_cloud.object_ids
+    xy = t_cloud.points_world[:, :2] - t_cloud.points_world[ids == 0, :2].mean(axis=0)
+    long_axis = np.linalg.svd(xy[ids == 0], full_matrices=False)[2][0]
+    along = xy @ long_axis
+    CUBE, CUBOID = 0, 7
+    read = _perceived(
+        seen_target,
+        [
+            (np.flatnonzero((ids == 0) & (along > 0)), CUBE),
+            (np.flatnonzero((ids == 0) & (along <= 0)), CUBE),
+            (np.flatnonzero(ids == 1), CUBOID),
+        ],
+    )
+    by_colour_alone = ExplainConfig(max_rounds=0)  # no other stage
+    out = explain_inventory(read, inventory, NO_MODELS, explain=by_colour_alone)
+    assert _near_truth(out, target), [(d.class_index, d.pose.position) for d in out.objects]
+
+
+def test_a_block_of_the_initial_layout_seen_twice_is_kept_once():
+    """The initial layout's blocks lie apart: a second detection standing inside another
+    (here a part of a cuboid fitted again, sunk 5 mm) is the same block and goes, the one
+    with fewer points; blocks that only touch side by side both stay."""
+    from dataclasses import replace
+
+    from scl.perception.explain import one_detection_per_block
+
+    scene = SceneSpec(
+        (
+            ObjectSpec(0, "cuboid", _rested("cuboid", "lying", (0.0, 0.0), 0.0)),
+            ObjectSpec(1, "cube", _rested("cube", "upright", (0.0, 0.0306), 0.0)),
+        ),
+        (),
+    )
+    seen = _render_single_colour(scene, colours="random")
+    ids = fuse_observation(seen).object_ids
+    CUBE, CUBOID = 0, 7
+    result = _perceived(
+        seen, [(np.flatnonzero(ids == 0), CUBOID), (np.flatnonzero(ids == 1), CUBE)]
+    )
+    assert one_detection_per_block(result) is result  # touching blocks are two blocks
+    cuboid = result.objects[0]
+    T_sunk = cuboid.T_world_object.copy()
+    T_sunk[2, 3] -= 0.005
+    part = result.segments[0][::4]
+    twice = replace(cuboid, index=2, T_world_object=T_sunk, points_world=cuboid.points_world[::4])
+    seen_twice = replace(
+        result, objects=[*result.objects, twice], segments=[*result.segments, part]
+    )
+    once = one_detection_per_block(seen_twice)
+    assert [d.index for d in once.objects] == [0, 1]
+    assert [d.class_index for d in once.objects] == [CUBOID, CUBE]
+    assert np.allclose(once.objects[0].T_world_object, cuboid.T_world_object)
+    assert [len(s) for s in once.segments] == [len(s) for s in result.segments]
+
+
+def test_the_search_result_settles_a_block_fitted_again_into_the_block_below():
+    """A block the search fitted again (another class, a colour fit) may stand in the block
+    below; the result puts it back on that block's top."""
+    from collections import Counter
+    from dataclasses import replace
+
+    from scl.core.geometry import Pose
+    from scl.perception.explain import _Search
+
+    target = SceneSpec(
+        (
+            ObjectSpec(0, "cuboid", _rested("cuboid", "lying", (0.0, 0.0), 0.0)),
+            ObjectSpec(1, "cube", _rested("cube", "upright", (0.015, 0.0), 0.0, z_base=0.03)),
+        ),
+        ((1, 0),),
+    )
+    seen, cloud, _ = _seen_in_colour(target, _a_cuboid_and_a_cube_apart())
+    CUBE, CUBOID = 0, 7
+    ids = cloud.object_ids
+    read = _perceived(seen, [(np.flatnonzero(ids == 0), CUBOID), (np.flatnonzero(ids == 1), CUBE)])
+    search = _Search(read, NO_MODELS, PerceptionConfig(), ExplainConfig(), Counter([CUBOID, CUBE]))
+    hyps = [
+        Hypothesis(seg, d.class_index, d.class_probabilities, d.pose_fit, d.center_world)
+        for d, seg in zip(read.objects, read.segments, strict=True)
+    ]
+    sunk = Pose.from_arrays(
+        hyps[1].fit.pose.position_array - (0.0, 0.0, 0.006), hyps[1].fit.pose.orientation_array
+    )
+    hyps[1] = replace(hyps[1], fit=replace(hyps[1].fit, pose=sunk, T_world_object=sunk.as_matrix()))
+    out = search.result(hyps)
+    assert _near_truth(out, target, tol_m=0.002), [d.pose.position for d in out.objects]

@@ -226,6 +226,23 @@ def test_a_fit_standing_in_the_block_below_is_raised_onto_it():
     assert np.allclose(settled[0].fit.pose.position_array, truth[0])
 
 
+def test_a_fit_sunk_into_the_table_is_raised_onto_it():
+    """A block seen by a few points under another sinks into the table by millimetres (less
+    than the table check refuses); 5 mm down, the cylinder is put back on the table."""
+    from scipy.spatial import cKDTree
+
+    from scl.perception.refine import settle_unsupported
+
+    cloud, hyps, truth = _a_cube_on_a_cylinder_fitted()
+    hyps[0] = _moved(hyps[0], (0, 0, -0.005))
+    tree = cKDTree(cloud.points_world)
+    settled, moved = settle_unsupported(cloud, hyps, RefineConfig(), tree)
+    assert moved
+    assert abs(settled[0].fit.pose.position_array[2] - truth[0][2]) < 0.002
+    _, untouched = settle_unsupported(cloud, settled, RefineConfig(), tree)
+    assert not untouched
+
+
 def test_both_blocks_of_a_raised_column_settle_from_the_lowest_foot_up():
     """The cylinder raised 10 mm and the cube on it raised with it: the cylinder goes back
     to the table first, then the cube onto where the cylinder's top now is."""

@@ -41,6 +41,7 @@ from functools import cache
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import ConvexHull, cKDTree
+from scipy.spatial.distance import cdist
 
 from scl.objects.catalog import get_class
 from scl.perception.inventory import Colours, inventory_proposals
@@ -63,6 +64,7 @@ from scl.perception.refine import (
     colour_seam,
     explained_sets,
     finalize_ownership,
+    settle_unsupported,
 )
 from scl.perception.segmentation import dbscan
 
@@ -268,7 +270,8 @@ class _Search:
 
         Every point is given to the inventory block of its colour (nearest chromaticity, within
         ``colour_point_match`` and by ``colour_point_margin`` clear of every other block's);
-        the largest connected cluster of each block's points is fitted with that block's class.
+        the largest connected cluster of each block's points, with the other parts one block
+        could have made with it (:func:`_one_block`), is fitted with that block's class.
         The detections whose points the colour fits own for the most part give way to them; the
         rest stay. A colour fit that stands in another block is left out, the one with the
         fewest points first, until the rest stand apart. The reading is taken when its class
@@ -295,11 +298,10 @@ class _Search:
             members = np.flatnonzero(owned & (nearest == j))
             if len(members) < ecfg.leftover_min_points:
                 continue
-            labels = dbscan(self.cloud.points_world[members], ecfg.leftover_eps_m, 4)
-            if not np.any(labels >= 0):
-                continue
-            biggest = np.bincount(labels[labels >= 0]).argmax()
-            cluster = members[labels == biggest]
+            points = self.cloud.points_world[members]
+            labels = dbscan(points, ecfg.leftover_eps_m, 4)
+            reach = np.linalg.norm(get_class(block.class_index).mesh.extents) + ecfg.leftover_eps_m
+            cluster = members[_one_block(points, labels, reach, ecfg.leftover_min_points)]
             if len(cluster) < ecfg.leftover_min_points:
                 continue
             h = self._fit(cluster, block.class_index, None, anchored=True)
@@ -573,10 +575,12 @@ class _Search:
     # -- the result ---------------------------------------------------------------------------
 
     def result(self, hyps: list[Hypothesis]) -> PerceptionResult:
-        """The hypotheses as a :class:`PerceptionResult`: final ownership (no duplicate
+        """The hypotheses as a :class:`PerceptionResult`: settled on their supports (a block
+        fitted again as another class may stand in the block below), final ownership (no duplicate
         suppression: every change was judged apart from the others), then every object
         classified again on what it owns (for its embedding); the class stays the one the
         inventory reconciliation chose."""
+        hyps, _ = settle_unsupported(self.cloud, hyps, self.refine, self.tree)
         hyps = finalize_ownership(self.cloud, hyps, self.refine, self.tree, suppress=False)
         probs, embs = classify_point_sets(
             self.models, self.cloud, [h.indices for h in hyps], self.cfg
@@ -602,6 +606,28 @@ class _Search:
                 )
             )
         return replace(self.perceived, objects=objects, segments=[h.indices for h in hyps])
+
+
+def _one_block(
+    points: NDArray[np.float64], labels: NDArray[np.intp], reach_m: float, min_points: int
+) -> NDArray[np.bool_]:
+    """Which of ``points`` (clustered as ``labels``, -1 for noise) one block of diameter
+    ``reach_m`` could have made: the largest cluster, and every other of at least
+    ``min_points`` that fits with it within the diameter, the largest first (a block seen in
+    parts: the ends of a lying block with another on its middle)."""
+    taken = np.zeros(len(points), dtype=bool)
+    if not np.any(labels >= 0):
+        return taken
+    sizes = np.bincount(labels[labels >= 0])
+    for label in np.argsort(-sizes, kind="stable"):
+        part = labels == label
+        if taken.any():
+            if sizes[label] < min_points:
+                break
+            if cdist(points[part], points[taken]).max() > reach_m:
+                continue
+        taken |= part
+    return taken
 
 
 def _giving_way(
@@ -632,8 +658,16 @@ def _all(hyps: list[Hypothesis]) -> NDArray[np.intp]:
 
 def _near(a: Hypothesis, b: Hypothesis) -> bool:
     """Whether two fitted blocks are close enough to touch or overlap (bounding spheres)."""
-    gap = np.linalg.norm(a.fit.T_world_object[:3, 3] - b.fit.T_world_object[:3, 3])
-    reach = 0.5 * sum(float(np.linalg.norm(get_class(h.class_index).mesh.extents)) for h in (a, b))
+    return _within_reach(a.class_index, a.fit.T_world_object, b.class_index, b.fit.T_world_object)
+
+
+def _within_reach(
+    class_a: int, T_world_a: NDArray[np.float64], class_b: int, T_world_b: NDArray[np.float64]
+) -> bool:
+    """Whether blocks ``class_a`` at ``T_world_a`` and ``class_b`` at ``T_world_b`` are close
+    enough to touch or overlap (bounding spheres)."""
+    gap = np.linalg.norm(T_world_a[:3, 3] - T_world_b[:3, 3])
+    reach = 0.5 * sum(float(np.linalg.norm(get_class(c).mesh.extents)) for c in (class_a, class_b))
     return bool(gap <= reach)
 
 
@@ -678,9 +712,43 @@ def _inside(class_index: int, points: NDArray[np.float64], margin_m: float) -> N
 
 def interpenetration(a: Hypothesis, b: Hypothesis) -> float:
     """Share of ``a``'s interior samples that lie inside ``b`` (0: apart or touching)."""
-    samples = interior_samples(a.class_index)
+    return volume_inside(a.class_index, a.fit.T_world_object, b.class_index, b.fit.T_world_object)
+
+
+def volume_inside(
+    class_a: int, T_world_a: NDArray[np.float64], class_b: int, T_world_b: NDArray[np.float64]
+) -> float:
+    """Share of the volume of block ``class_a`` at ``T_world_a`` that lies inside block
+    ``class_b`` at ``T_world_b`` (from interior samples; 0: apart or touching)."""
+    samples = interior_samples(class_a)
     if len(samples) == 0:
         return 0.0
-    T_b_a = np.linalg.inv(b.fit.T_world_object) @ a.fit.T_world_object
+    T_b_a = np.linalg.inv(T_world_b) @ T_world_a
     in_b = samples @ T_b_a[:3, :3].T + T_b_a[:3, 3]
-    return float(np.mean(_inside(b.class_index, in_b, 0.0)))
+    return float(np.mean(_inside(class_b, in_b, 0.0)))
+
+
+def one_detection_per_block(result: PerceptionResult, max_shared: float = 0.2) -> PerceptionResult:
+    """The initial scene's detections with the blocks seen twice left out. The blocks of the
+    initial layout lie apart on the table, so two detections of which one has more than
+    ``max_shared`` of its volume inside the other are one block; the one with fewer points goes
+    (a part of a side face fitted again as a block of its own, sunk into the table)."""
+    fitted = [k for k, d in enumerate(result.objects) if d.pose_fit is not None]
+    gone: set[int] = set()
+    by_points = sorted(fitted, key=lambda k: len(result.segments[k]))
+    for i, k in enumerate(by_points):
+        a = result.objects[k]
+        for j in by_points[i + 1 :]:
+            b = result.objects[j]
+            pair = (a.class_index, a.T_world_object, b.class_index, b.T_world_object)
+            if not _within_reach(*pair):
+                continue
+            shared = max(volume_inside(*pair), volume_inside(*pair[2:], *pair[:2]))
+            if shared > max_shared:
+                gone.add(k)
+                break
+    if not gone:
+        return result
+    keep = [k for k in range(len(result.objects)) if k not in gone]
+    objects = [replace(result.objects[k], index=n) for n, k in enumerate(keep)]
+    return replace(result, objects=objects, segments=[result.segments[k] for k in keep])

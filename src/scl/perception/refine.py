@@ -32,8 +32,9 @@ whose foot is hidden by the table slides along its axis at no cost to the fit, a
 that holds a bit of the block above pulls it up by millimetres to centimetres; the fit then
 floats with nothing under its foot (the foot of its sides then shows under it, unexplained:
 that is no support). A block seen only from the side between two others slides the other way,
-into the block below. Such a fit is moved onto the nearest support, the table or another
-block's top, lowered or raised out of the block it stands in, when the moved pose explains
+into the block below, and one under another block, seen by a few points, sinks into the
+table. Such a fit is moved onto the nearest support, the table or another block's top,
+lowered or raised out of the block or the table it stands in, when the moved pose explains
 nearly as many points no other block explains; the lowest feet go first, so that a block
 settles on where its support now is, and what a fit let go of becomes a leftover in the same
 round.
@@ -382,9 +383,12 @@ def _support(
 ) -> str | None:
     """What fit ``k``'s foot rests on: ``"block"`` (the table or another fit's top),
     ``"points"`` (seen points, not its own, inside its footprint just under its foot: a block
-    no fit explains, or the foot of its own sides when it was raised), or ``None``."""
+    no fit explains, or the foot of its own sides when it was raised), or ``None`` (also for a
+    foot sunk into the table)."""
     e = extents[k]
     tol = cfg.support_tolerance_m
+    if e.bottom_m < -tol:
+        return None
     if e.bottom_m <= tol:
         return "block"
     for j, other in enumerate(extents):
