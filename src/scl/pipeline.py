@@ -35,7 +35,8 @@ from scl.perception.correspondence import (
     resting_pose,
 )
 from scl.perception.errors import PerceptionError
-from scl.perception.explain import explain_inventory, one_detection_per_block
+from scl.perception.explain import explain_inventory
+from scl.perception.layout import read_layout
 from scl.perception.occupancy import OccupancyConfig, occupied_columns
 from scl.perception.pipeline import (
     DetectedObject,
@@ -146,9 +147,9 @@ def perceive_front_end(
     adjust: Callable[[str, PerceptionResult], PerceptionResult] | None = None,
     perceived: tuple[PerceptionResult, PerceptionResult] | None = None,
 ) -> FrontEnd:
-    """Perceive both scenes, leave out the initial blocks seen twice (the initial layout's
-    blocks lie apart: :func:`~scl.perception.explain.one_detection_per_block`), reconcile the
-    target's classes with the inventory, pair the objects (see the module docstring). ``oracle``
+    """Perceive both scenes, mend the inventory with what the initial layout guarantees (its
+    blocks lie apart in view: :func:`~scl.perception.layout.read_layout`), reconcile the
+    target's classes with it, pair the objects (see the module docstring). ``oracle``
     and ``adjust`` are for ablations wired in by the world side of an evaluation:
     ``oracle="masks"`` segments with the simulator's masks that came with rendered observations;
     ``adjust(which, result)`` (``which``: ``"target"`` or ``"initial"``) replaces a perception
@@ -163,7 +164,7 @@ def perceive_front_end(
     if adjust is not None:
         target_result = adjust("target", target_result)
         initial_result = adjust("initial", initial_result)
-    initial_result = one_detection_per_block(initial_result)
+    initial_result = read_layout(initial_result, config)
     initials = initial_result.objects
     target_result = explain_inventory(target_result, initials, models.perception, config)
     targets = target_result.objects

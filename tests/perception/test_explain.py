@@ -353,43 +353,6 @@ def test_a_lying_block_split_by_the_block_across_its_middle_is_read_again_by_its
     assert _near_truth(out, target), [(d.class_index, d.pose.position) for d in out.objects]
 
 
-def test_a_block_of_the_initial_layout_seen_twice_is_kept_once():
-    """The initial layout's blocks lie apart: a second detection standing inside another
-    (here a part of a cuboid fitted again, sunk 5 mm) is the same block and goes, the one
-    with fewer points; blocks that only touch side by side both stay."""
-    from dataclasses import replace
-
-    from scl.perception.explain import one_detection_per_block
-
-    scene = SceneSpec(
-        (
-            ObjectSpec(0, "cuboid", _rested("cuboid", "lying", (0.0, 0.0), 0.0)),
-            ObjectSpec(1, "cube", _rested("cube", "upright", (0.0, 0.0306), 0.0)),
-        ),
-        (),
-    )
-    seen = _render_single_colour(scene, colours="random")
-    ids = fuse_observation(seen).object_ids
-    CUBE, CUBOID = 0, 7
-    result = _perceived(
-        seen, [(np.flatnonzero(ids == 0), CUBOID), (np.flatnonzero(ids == 1), CUBE)]
-    )
-    assert one_detection_per_block(result) is result  # touching blocks are two blocks
-    cuboid = result.objects[0]
-    T_sunk = cuboid.T_world_object.copy()
-    T_sunk[2, 3] -= 0.005
-    part = result.segments[0][::4]
-    twice = replace(cuboid, index=2, T_world_object=T_sunk, points_world=cuboid.points_world[::4])
-    seen_twice = replace(
-        result, objects=[*result.objects, twice], segments=[*result.segments, part]
-    )
-    once = one_detection_per_block(seen_twice)
-    assert [d.index for d in once.objects] == [0, 1]
-    assert [d.class_index for d in once.objects] == [CUBOID, CUBE]
-    assert np.allclose(once.objects[0].T_world_object, cuboid.T_world_object)
-    assert [len(s) for s in once.segments] == [len(s) for s in result.segments]
-
-
 def test_the_search_result_settles_a_block_fitted_again_into_the_block_below():
     """A block the search fitted again (another class, a colour fit) may stand in the block
     below; the result puts it back on that block's top."""

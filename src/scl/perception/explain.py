@@ -658,10 +658,10 @@ def _all(hyps: list[Hypothesis]) -> NDArray[np.intp]:
 
 def _near(a: Hypothesis, b: Hypothesis) -> bool:
     """Whether two fitted blocks are close enough to touch or overlap (bounding spheres)."""
-    return _within_reach(a.class_index, a.fit.T_world_object, b.class_index, b.fit.T_world_object)
+    return within_reach(a.class_index, a.fit.T_world_object, b.class_index, b.fit.T_world_object)
 
 
-def _within_reach(
+def within_reach(
     class_a: int, T_world_a: NDArray[np.float64], class_b: int, T_world_b: NDArray[np.float64]
 ) -> bool:
     """Whether blocks ``class_a`` at ``T_world_a`` and ``class_b`` at ``T_world_b`` are close
@@ -726,29 +726,3 @@ def volume_inside(
     T_b_a = np.linalg.inv(T_world_b) @ T_world_a
     in_b = samples @ T_b_a[:3, :3].T + T_b_a[:3, 3]
     return float(np.mean(_inside(class_b, in_b, 0.0)))
-
-
-def one_detection_per_block(result: PerceptionResult, max_shared: float = 0.2) -> PerceptionResult:
-    """The initial scene's detections with the blocks seen twice left out. The blocks of the
-    initial layout lie apart on the table, so two detections of which one has more than
-    ``max_shared`` of its volume inside the other are one block; the one with fewer points goes
-    (a part of a side face fitted again as a block of its own, sunk into the table)."""
-    fitted = [k for k, d in enumerate(result.objects) if d.pose_fit is not None]
-    gone: set[int] = set()
-    by_points = sorted(fitted, key=lambda k: len(result.segments[k]))
-    for i, k in enumerate(by_points):
-        a = result.objects[k]
-        for j in by_points[i + 1 :]:
-            b = result.objects[j]
-            pair = (a.class_index, a.T_world_object, b.class_index, b.T_world_object)
-            if not _within_reach(*pair):
-                continue
-            shared = max(volume_inside(*pair), volume_inside(*pair[2:], *pair[:2]))
-            if shared > max_shared:
-                gone.add(k)
-                break
-    if not gone:
-        return result
-    keep = [k for k in range(len(result.objects)) if k not in gone]
-    objects = [replace(result.objects[k], index=n) for n, k in enumerate(keep)]
-    return replace(result, objects=objects, segments=[result.segments[k] for k in keep])

@@ -1,0 +1,102 @@
+"""The initial layout read as what it is: blocks lying apart on the table, each seen whole.
+
+The target is read against the inventory, the detections of the initial scene
+(:mod:`scl.perception.explain`), so an error in the inventory becomes an error in the
+target. Two things the initial layout guarantees mend the inventory before it is used:
+
+- its blocks lie apart, so two detections of which one stands for the most part inside the
+  other are one block seen twice (:func:`one_detection_per_block`);
+- every block stands on the table in view of the cameras, so the mesh that explains its points
+  best names its class, whatever the classifier said: a detection whose fit is poor is fitted as
+  every class, and a class whose mesh explains its points far better is taken
+  (:func:`classes_from_geometry`; a tcuboid on its side the classifier calls a cuboid).
+
+Nothing here reads a scene file.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+from scl.core.scene import SHAPE_NAMES
+from scl.perception.explain import volume_inside, within_reach
+from scl.perception.pipeline import PerceptionConfig, PerceptionResult, refit_as
+
+
+@dataclass(frozen=True)
+class LayoutConfig:
+    """What mends the inventory.
+
+    Attributes:
+        max_shared: two detections of which one has more than this share of its volume inside
+            the other are one block.
+        poor_score: a fit scoring below this is fitted as every class.
+        good_score, score_gain: another class is taken when its fit scores at least
+            ``good_score`` and ``score_gain`` more than the detection's own.
+    """
+
+    max_shared: float = 0.2
+    poor_score: float = 0.8
+    good_score: float = 0.95
+    score_gain: float = 0.15
+
+
+def read_layout(
+    result: PerceptionResult,
+    perception: PerceptionConfig | None = None,
+    config: LayoutConfig | None = None,
+) -> PerceptionResult:
+    """The initial scene's perception with its blocks seen twice kept once and its classes
+    taken from the geometry where the fit was poor (see the module docstring)."""
+    cfg = config or LayoutConfig()
+    return classes_from_geometry(one_detection_per_block(result, cfg.max_shared), perception, cfg)
+
+
+def one_detection_per_block(result: PerceptionResult, max_shared: float = 0.2) -> PerceptionResult:
+    """``result`` without its blocks seen twice: two detections of which one has more than
+    ``max_shared`` of its volume inside the other are one block; the one with fewer points goes
+    (a part of a side face fitted again as a block of its own, sunk into the table)."""
+    fitted = [k for k, d in enumerate(result.objects) if d.pose_fit is not None]
+    gone: set[int] = set()
+    by_points = sorted(fitted, key=lambda k: len(result.segments[k]))
+    for i, k in enumerate(by_points):
+        a = result.objects[k]
+        for j in by_points[i + 1 :]:
+            b = result.objects[j]
+            pair = (a.class_index, a.T_world_object, b.class_index, b.T_world_object)
+            if not within_reach(*pair):
+                continue
+            shared = max(volume_inside(*pair), volume_inside(*pair[2:], *pair[:2]))
+            if shared > max_shared:
+                gone.add(k)
+                break
+    if not gone:
+        return result
+    keep = [k for k in range(len(result.objects)) if k not in gone]
+    objects = [replace(result.objects[k], index=n) for n, k in enumerate(keep)]
+    return replace(result, objects=objects, segments=[result.segments[k] for k in keep])
+
+
+def classes_from_geometry(
+    result: PerceptionResult,
+    perception: PerceptionConfig | None = None,
+    config: LayoutConfig | None = None,
+) -> PerceptionResult:
+    """``result`` with every poorly fitted detection (score below ``poor_score``) fitted as
+    every class, and the class taken whose fit scores at least ``good_score`` and
+    ``score_gain`` above the detection's own (the best such)."""
+    cfg = config or LayoutConfig()
+    objects = list(result.objects)
+    for k, d in enumerate(objects):
+        if d.pose_fit is None or d.pose_fit.score >= cfg.poor_score:
+            continue
+        wanted = max(cfg.good_score, d.pose_fit.score + cfg.score_gain)
+        refits = [
+            refit_as(result, k, c, perception)
+            for c in range(len(SHAPE_NAMES))
+            if c != d.class_index
+        ]
+        best = max(refits, key=lambda r: r.pose_fit.score)
+        if best.pose_fit.score >= wanted:
+            objects[k] = best
+    return replace(result, objects=objects)

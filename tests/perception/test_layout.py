@@ -1,0 +1,72 @@
+"""The initial layout read as blocks lying apart on the table, each seen whole."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from scl.core.scene import ObjectSpec, SceneSpec
+from scl.perception.fusion import fuse_observation
+from scl.perception.layout import classes_from_geometry, one_detection_per_block
+
+from .scenes import _rested
+from .test_explain import _perceived, _render_single_colour
+
+CUBE, TCUBOID, CUBOID = 0, 4, 7
+
+
+def test_a_block_of_the_initial_layout_seen_twice_is_kept_once():
+    """The initial layout's blocks lie apart: a second detection standing inside another
+    (here a part of a cuboid fitted again, sunk 5 mm) is the same block and goes, the one
+    with fewer points; blocks that only touch side by side both stay."""
+    scene = SceneSpec(
+        (
+            ObjectSpec(0, "cuboid", _rested("cuboid", "lying", (0.0, 0.0), 0.0)),
+            ObjectSpec(1, "cube", _rested("cube", "upright", (0.0, 0.0306), 0.0)),
+        ),
+        (),
+    )
+    seen = _render_single_colour(scene, colours="random")
+    ids = fuse_observation(seen).object_ids
+    result = _perceived(
+        seen, [(np.flatnonzero(ids == 0), CUBOID), (np.flatnonzero(ids == 1), CUBE)]
+    )
+    assert one_detection_per_block(result) is result  # touching blocks are two blocks
+    cuboid = result.objects[0]
+    T_sunk = cuboid.T_world_object.copy()
+    T_sunk[2, 3] -= 0.005
+    part = result.segments[0][::4]
+    twice = replace(cuboid, index=2, T_world_object=T_sunk, points_world=cuboid.points_world[::4])
+    seen_twice = replace(
+        result, objects=[*result.objects, twice], segments=[*result.segments, part]
+    )
+    once = one_detection_per_block(seen_twice)
+    assert [d.index for d in once.objects] == [0, 1]
+    assert [d.class_index for d in once.objects] == [CUBOID, CUBE]
+    assert np.allclose(once.objects[0].T_world_object, cuboid.T_world_object)
+    assert [len(s) for s in once.segments] == [len(s) for s in result.segments]
+
+
+def test_a_block_the_classifier_misnames_takes_the_class_whose_mesh_explains_it():
+    """A tcuboid on its edge (30 mm high, 15 mm wide) fitted as a cuboid: the fit is poor, the
+    tcuboid's mesh explains the points, so the detection becomes a tcuboid where it stands. A
+    block fitted well keeps its class."""
+    scene = SceneSpec(
+        (
+            ObjectSpec(0, "tcuboid", _rested("tcuboid", "edge", (0.0, 0.0), 0.4)),
+            ObjectSpec(1, "cube", _rested("cube", "upright", (0.0, 0.09), 0.0)),
+        ),
+        (),
+    )
+    seen = _render_single_colour(scene, colours="random")
+    ids = fuse_observation(seen).object_ids
+    misnamed = _perceived(
+        seen, [(np.flatnonzero(ids == 0), CUBOID), (np.flatnonzero(ids == 1), CUBE)]
+    )
+    assert misnamed.objects[0].pose_fit.score < 0.8
+    named = classes_from_geometry(misnamed)
+    assert [d.class_index for d in named.objects] == [TCUBOID, CUBE]
+    truth = scene.objects[0].pose.position_array
+    assert np.linalg.norm(named.objects[0].pose.position_array - truth) < 0.003
+    assert named.objects[1] is misnamed.objects[1]
