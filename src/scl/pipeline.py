@@ -2,9 +2,9 @@
 inventory → correspondence → dependency graph → plan.
 
 :func:`plan_from_observations` perceives the target and the initial scene from RGB-D only,
-reconciles the target's classes with the blocks seen in the initial scene
-(:func:`scl.perception.explain.explain_inventory`: classes, and blocks merged, split or
-missed), pairs initial with target objects (per-class Hungarian
+mends the initial scene's detections with what its layout guarantees and reconciles the
+target's classes with them (:func:`scl.perception.layout.read_against_inventory`: blocks seen
+twice, classes, and blocks merged, split or missed), pairs initial with target objects (per-class Hungarian
 assignment, minimal rotation), predicts the dependency graph of the target objects and writes
 the plan in perception's own ids (the detection indices, CONTRACT.md §5), with every step's
 perceived class. Nothing here reads a
@@ -35,8 +35,7 @@ from scl.perception.correspondence import (
     resting_pose,
 )
 from scl.perception.errors import PerceptionError
-from scl.perception.explain import explain_inventory
-from scl.perception.layout import read_layout
+from scl.perception.layout import read_against_inventory
 from scl.perception.occupancy import OccupancyConfig, occupied_columns
 from scl.perception.pipeline import (
     DetectedObject,
@@ -148,7 +147,7 @@ def perceive_front_end(
     perceived: tuple[PerceptionResult, PerceptionResult] | None = None,
 ) -> FrontEnd:
     """Perceive both scenes, mend the inventory with what the initial layout guarantees (its
-    blocks lie apart in view: :func:`~scl.perception.layout.read_layout`), reconcile the
+    blocks lie apart in view: :func:`~scl.perception.layout.read_against_inventory`), reconcile the
     target's classes with it, pair the objects (see the module docstring). ``oracle``
     and ``adjust`` are for ablations wired in by the world side of an evaluation:
     ``oracle="masks"`` segments with the simulator's masks that came with rendered observations;
@@ -164,9 +163,10 @@ def perceive_front_end(
     if adjust is not None:
         target_result = adjust("target", target_result)
         initial_result = adjust("initial", initial_result)
-    initial_result = read_layout(initial_result, config)
+    target_result, initial_result = read_against_inventory(
+        target_result, initial_result, models.perception, config
+    )
     initials = initial_result.objects
-    target_result = explain_inventory(target_result, initials, models.perception, config)
     targets = target_result.objects
     for name, found, obs in (
         ("target", targets, target_observation),

@@ -44,7 +44,7 @@ from scl.data.seeds import EVAL_NOISE_SEED
 from scl.objects.catalog import get_class
 from scl.objects.symmetry import symmetric_orientation_error
 from scl.perception.correspondence import PosedObject, cost_matrix, match_objects
-from scl.perception.explain import explain_inventory
+from scl.perception.layout import read_against_inventory
 from scl.perception.metrics import match_instances
 from scl.perception.pipeline import (
     DetectedObject,
@@ -256,7 +256,7 @@ def evaluate_perception(
 ) -> dict[str, Any]:
     """Run perception on every index of ``data_dir`` and summarise (see the module docstring).
     With ``inventory`` (the method's way), a target is interpreted against the blocks perceived
-    in its initial scene (:func:`scl.perception.explain.explain_inventory`) before it is
+    in its initial scene (:func:`scl.perception.layout.read_against_inventory`) before it is
     scored."""
     from scl.data.storage import DatasetPaths, read_record, require_observations
     from scl.training.data import sensed_observation
@@ -316,7 +316,9 @@ def evaluate_perception(
         if inventory and "target" in perceived and "initial" in perceived:
             t_explain = time.perf_counter()
             scene, target = perceived["target"]
-            target = explain_inventory(target, perceived["initial"][1].objects, models, config)
+            initial_scene, initial = perceived["initial"]
+            target, initial = read_against_inventory(target, initial, models, config)
+            perceived["initial"] = (initial_scene, initial)
             seconds = time.perf_counter() - t_explain
             timings = {**target.timings_s, "inventory": seconds}
             timings["total"] = timings.get("total", 0.0) + seconds

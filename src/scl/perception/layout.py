@@ -19,8 +19,13 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from scl.core.scene import SHAPE_NAMES
-from scl.perception.explain import volume_inside, within_reach
-from scl.perception.pipeline import PerceptionConfig, PerceptionResult, refit_as
+from scl.perception.explain import explain_inventory, volume_inside, within_reach
+from scl.perception.pipeline import (
+    PerceptionConfig,
+    PerceptionModels,
+    PerceptionResult,
+    refit_as,
+)
 
 
 @dataclass(frozen=True)
@@ -39,6 +44,19 @@ class LayoutConfig:
     poor_score: float = 0.8
     good_score: float = 0.95
     score_gain: float = 0.15
+
+
+def read_against_inventory(
+    target: PerceptionResult,
+    initial: PerceptionResult,
+    models: PerceptionModels,
+    config: PerceptionConfig | None = None,
+) -> tuple[PerceptionResult, PerceptionResult]:
+    """``(target, initial)``: the initial scene's perception mended (:func:`read_layout`) and
+    the target's reconciled with it (:func:`~scl.perception.explain.explain_inventory`), as
+    the method reads the two scenes."""
+    initial = read_layout(initial, config)
+    return explain_inventory(target, initial.objects, models, config), initial
 
 
 def read_layout(

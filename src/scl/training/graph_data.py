@@ -314,9 +314,9 @@ class PerceivedFeatures:
             }
         res = perceived["target"]
         if self.inventory:
-            from scl.perception.explain import explain_inventory
+            from scl.perception.layout import read_against_inventory
 
-            res = explain_inventory(res, perceived["initial"].objects, models, config)
+            res, _ = read_against_inventory(res, perceived["initial"], models, config)
         node_ids = np.full(len(res.objects), -1, dtype=np.int64)
         if res.cloud.object_ids is not None and res.objects:
             match = match_instances(res.cloud.object_ids, res.segments)
