@@ -4,12 +4,12 @@ inventory → correspondence → dependency graph → plan.
 :func:`plan_from_observations` perceives the target and the initial scene from RGB-D only,
 mends the initial scene's detections with what its layout guarantees and reconciles the
 target's classes with them (:func:`scl.perception.layout.read_against_inventory`: blocks seen
-twice, classes, and blocks merged, split or missed), pairs initial with target objects (per-class Hungarian
-assignment, minimal rotation), predicts the dependency graph of the target objects and writes
-the plan in perception's own ids (the detection indices, CONTRACT.md §5), with every step's
-perceived class. Nothing here reads a
-scene file: when the scenes came as files, the scorer matches the built blocks to them after
-the episode (:func:`scl.sim.episode.score`).
+twice, classes, and blocks merged, split or missed), pairs initial with target objects
+(per-class Hungarian assignment, minimal rotation), predicts the dependency graph of the target
+objects and writes the plan in perception's own ids (the detection indices, CONTRACT.md §5),
+with every step's perceived class. Nothing here reads a scene file: when the scenes came as
+files, the scorer matches the built blocks to them after the episode
+(:func:`scl.sim.episode.score`).
 """
 
 from __future__ import annotations
