@@ -33,6 +33,7 @@ from scl.perception.correspondence import (
     PosedObject,
     match_objects,
     resting_pose,
+    untilted,
 )
 from scl.perception.errors import PerceptionError
 from scl.perception.layout import read_against_inventory
@@ -59,12 +60,14 @@ half the thinnest block's 15 mm, so no block resting on another comes this low."
 
 
 def plan_pose(class_index: int, pose: Pose) -> Pose:
-    """An estimated pose as the plan states it: its orientation labelled as a catalogued
+    """An estimated pose as the plan states it: its tilt of a few degrees removed
+    (:func:`~scl.perception.correspondence.untilted`), its orientation labelled as a catalogued
     resting orientation (:func:`resting_pose`), and, for a block whose lowest point the
     estimate puts within :data:`TABLE_SNAP_M` of the table, lifted or lowered onto it (the
     table is where the robot knows it is; depth noise and calibration error put estimates
     millimetres into it)."""
-    rested = resting_pose(class_index, pose)
+    level = untilted(get_class(class_index).name, pose.orientation_array)
+    rested = resting_pose(class_index, Pose.from_arrays(pose.position_array, level))
     low = float(np.min(rested.transform_points(get_class(class_index).mesh.vertices)[:, 2]))
     if abs(low) > TABLE_SNAP_M:
         return rested

@@ -99,3 +99,23 @@ def test_resting_representative_is_a_yaw_of_a_resting_orientation():
                 for r in cls.resting
             ]
             assert max(tilts) > 1 - 1e-6  # a pure yaw of one resting orientation
+
+
+def test_a_few_degrees_of_tilt_are_the_estimate_s_and_go():
+    """Blocks rest in catalogued orientations: an estimate tilted by 6° about a horizontal axis
+    becomes the resting orientation with its yaw, for every shape and rest; a tilt beyond the
+    limit is kept as it is."""
+    from scl.objects.symmetry import symmetric_orientation_error
+    from scl.perception.correspondence import untilted
+
+    for cls in range(8):
+        shape = get_class(cls).name
+        for rest in get_class(cls).resting:
+            q_true = quat_multiply(quat_from_axis_angle([0, 0, 1], 0.7), rest.q_rest)
+            assert symmetric_orientation_error(shape, untilted(shape, q_true), q_true) < 1e-6
+            tilt = quat_from_axis_angle([np.cos(0.3), np.sin(0.3), 0.0], np.radians(6.0))
+            seen = quat_multiply(tilt, q_true)
+            assert symmetric_orientation_error(shape, seen, q_true) > 0.02
+            assert symmetric_orientation_error(shape, untilted(shape, seen), q_true) < 1e-3
+            leaning = quat_multiply(quat_from_axis_angle([1, 0, 0], np.radians(30.0)), q_true)
+            assert np.allclose(untilted(shape, leaning, np.radians(15.0)), leaning)

@@ -298,7 +298,7 @@ def test_perceived_features_with_mask_oracle(tiny_dataset):
 def test_perceived_features_can_read_the_target_against_the_inventory(tiny_dataset):
     """With a sensor preset, the target (and with the inventory, the initial scene too) is
     seen through it, and the target read against the blocks perceived on the table, as the
-    method plans; the default source's description, and so its cache key, stays as before."""
+    method plans; the default source's description stays as before."""
     from dataclasses import replace
 
     data, classifier = tiny_dataset
@@ -312,6 +312,24 @@ def test_perceived_features_can_read_the_target_against_the_inventory(tiny_datas
     assert not {"sensors", "inventory"} & set(PerceivedFeatures(str(classifier)).describe())
     with pytest.raises(ValueError, match="sensor preset"):
         replace(method, sensors=None).scene_graph(data, 1)
+
+
+def test_perceived_features_are_not_reused_once_the_perception_code_changed(
+    tiny_dataset, monkeypatch
+):
+    """A cache of perceived features is keyed by the perception code's digest as well as by
+    the weights: after a change to the code the features are computed again. Ground-truth
+    features do not depend on it."""
+    import scl.training.graph_data as graph_data
+
+    data, classifier = tiny_dataset
+    perceived = PerceivedFeatures(str(classifier), None, "masks", "test")
+    truth = GroundTruthFeatures(str(classifier), "test", num_points=64)
+    assert len(graph_data.perception_code_digest()) == 16
+    before = [graph_data.cache_file(data, s, [0, 1]) for s in (perceived, truth)]
+    monkeypatch.setattr(graph_data, "perception_code_digest", lambda: "changed")
+    after = [graph_data.cache_file(data, s, [0, 1]) for s in (perceived, truth)]
+    assert after[0] != before[0] and after[1] == before[1]
 
 
 def test_cli_train_and_evaluate_graph(tiny_dataset, tmp_path, capsys):

@@ -25,7 +25,13 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
-from scl.core.geometry import Pose, quat_conjugate, quat_multiply, quat_to_matrix
+from scl.core.geometry import (
+    Pose,
+    quat_conjugate,
+    quat_from_axis_angle,
+    quat_multiply,
+    quat_to_matrix,
+)
 from scl.objects.catalog import get_class
 from scl.objects.symmetry import (
     SYMMETRIES,
@@ -94,6 +100,35 @@ def resting_representative(shape: str, q: NDArray[np.float64] | Sequence[float])
             tilt = math.acos(min(1.0, max(-1.0, float(cos_tilt))))
             if tilt < best_tilt - 1e-9:
                 best, best_tilt = c, tilt
+    return best if best[3] >= 0 else -best
+
+
+MAX_REST_TILT_RAD = math.radians(15.0)
+"""An estimate tilted by at most this much from a catalogued resting orientation is that
+orientation (see :func:`untilted`)."""
+
+
+def untilted(
+    shape: str, q: NDArray[np.float64] | Sequence[float], max_tilt_rad: float = MAX_REST_TILT_RAD
+) -> np.ndarray:
+    """``q`` with its tilt removed: the pure yaw of the catalogued resting orientation nearest
+    to it (over ``shape``'s symmetries), when that is at most ``max_tilt_rad`` away, else ``q``
+    as it is. Every block of a structure rests in one of its catalogued orientations on the
+    table or on flat tops, so a tilt of a few degrees is the estimate's (a block seen by few
+    points), which the robot would place it with."""
+    q = np.asarray(q, dtype=np.float64)
+    best, best_tilt = q, math.inf
+    for rest in get_class(shape).resting:
+        q_rest_conj = quat_conjugate(rest.q_rest)
+        for c in quat_multiply(q[None, :], SYMMETRIES[shape].quaternions):
+            R = quat_to_matrix(quat_multiply(c, q_rest_conj))
+            tilt = math.acos(min(1.0, max(-1.0, float(R[2, 2]))))
+            if tilt < best_tilt - 1e-9:
+                yaw = math.atan2(R[1, 0] - R[0, 1], R[0, 0] + R[1, 1])
+                best = quat_multiply(quat_from_axis_angle([0.0, 0.0, 1.0], yaw), rest.q_rest)
+                best_tilt = tilt
+    if best_tilt > max_tilt_rad:
+        return q
     return best if best[3] >= 0 else -best
 
 

@@ -141,6 +141,18 @@ def _load(path: str):
     return load_model(path, "cpu")
 
 
+@cache
+def perception_code_digest() -> str:
+    """A digest of the source of :mod:`scl.perception` (its ``.py`` files, sorted by name)."""
+    import scl.perception
+
+    digest = hashlib.sha256()
+    for path in sorted(Path(scl.perception.__file__).parent.glob("*.py")):
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
 def _weights_digest(path: str | None) -> str | None:
     if path is None:
         return None
@@ -418,8 +430,14 @@ def load_graph_cache(path: Path) -> tuple[list[SceneGraph], dict[str, Any]]:
 
 
 def cache_file(data_dir: Path, source: NodeFeatureSource, indices: Sequence[int]) -> Path:
-    """Where the graph cache of ``indices`` of ``data_dir`` for ``source`` lives."""
-    key = json.dumps({"source": source.describe(), "indices": list(indices)}, sort_keys=True)
+    """Where the graph cache of ``indices`` of ``data_dir`` for ``source`` lives. Perceived
+    features depend on the perception code as well as on its weights, so their key holds a
+    digest of the code (:func:`perception_code_digest`): a cache computed before the code
+    changed is not reused."""
+    described = source.describe()
+    if described["kind"] == "perceived":
+        described = {**described, "perception_code": perception_code_digest()}
+    key = json.dumps({"source": described, "indices": list(indices)}, sort_keys=True)
     digest = hashlib.sha256(key.encode()).hexdigest()[:12]
     kind = source.describe()["kind"]
     return Path(data_dir) / "cache" / f"graphs-{kind}-{len(indices)}-{digest}.npz"
