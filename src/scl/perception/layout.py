@@ -9,7 +9,7 @@ target. Two things the initial layout guarantees mend the inventory before it is
 - every block stands on the table in view of the cameras, so the mesh that explains its points
   best names its class, whatever the classifier said: a detection whose fit is poor is fitted as
   every class, and a class whose mesh explains its points far better is taken
-  (:func:`classes_from_geometry`; a tcuboid on its side the classifier calls a cuboid).
+  (:func:`classes_from_geometry`; a tcuboid on its edge the classifier calls a cuboid).
 
 Nothing here reads a scene file.
 """
