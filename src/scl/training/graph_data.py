@@ -256,7 +256,8 @@ class PerceivedFeatures:
             training data's); a preset of :data:`scl.sim.sensors.SENSOR_PRESETS` (noise and
             calibration error, as ``scl evaluate-perception`` sees the renders).
         inventory: the target interpreted against the blocks perceived in its initial scene
-            (:func:`scl.perception.explain.explain_inventory`), as the method plans from it.
+            (:func:`scl.perception.layout.read_against_inventory`), as the method plans from
+            it.
     """
 
     classifier: str
