@@ -32,7 +32,7 @@ from scl.core.geometry import (
     quat_multiply,
     quat_to_matrix,
 )
-from scl.objects.catalog import get_class
+from scl.objects.catalog import RestingOrientation, get_class
 from scl.objects.symmetry import (
     SYMMETRIES,
     canonicalize_orientation,
@@ -82,24 +82,33 @@ class Matching:
         return {c.target_index: c.initial_index for c in self.pairs}
 
 
+def _nearest_rest(
+    shape: str, q: NDArray[np.float64]
+) -> tuple[np.ndarray, RestingOrientation, np.ndarray, float]:
+    """``(c, rest, R, tilt)``: the member ``c`` of ``q``'s symmetry class (the finite part of
+    the group) and the catalogued resting orientation ``rest`` closest to a pure yaw of it,
+    ``R`` the rotation matrix of ``c · rest⁻¹`` and ``tilt`` (rad) its angle off the vertical."""
+    best = (q, None, None, math.inf)
+    candidates = quat_multiply(q[None, :], SYMMETRIES[shape].quaternions)
+    for rest in get_class(shape).resting:
+        q_rest_conj = quat_conjugate(rest.q_rest)
+        for c in candidates:
+            R = quat_to_matrix(quat_multiply(c, q_rest_conj))
+            tilt = math.acos(min(1.0, max(-1.0, float(R[2, 2]))))
+            if tilt < best[3] - 1e-9:
+                best = (c, rest, R, tilt)
+    return best
+
+
 def resting_representative(shape: str, q: NDArray[np.float64] | Sequence[float]) -> np.ndarray:
     """The member of ``q``'s symmetry class that is closest to a pure yaw of one of the class's
     catalogued resting orientations — the form the generator writes poses in and the executor's
     grasp planning was built on (physically the same pose; only the object-frame label
     changes). The cylinder, whose group is continuous, is returned as it is."""
     q = np.asarray(q, dtype=np.float64)
-    group = SYMMETRIES[shape]
-    if group.continuous_z:
+    if SYMMETRIES[shape].continuous_z:
         return q
-    candidates = quat_multiply(q[None, :], group.quaternions)
-    best, best_tilt = q, math.inf
-    for rest in get_class(shape).resting:
-        q_rest_conj = quat_conjugate(rest.q_rest)
-        for c in candidates:
-            cos_tilt = quat_to_matrix(quat_multiply(c, q_rest_conj))[2, 2]
-            tilt = math.acos(min(1.0, max(-1.0, float(cos_tilt))))
-            if tilt < best_tilt - 1e-9:
-                best, best_tilt = c, tilt
+    best = _nearest_rest(shape, q)[0]
     return best if best[3] >= 0 else -best
 
 
@@ -117,18 +126,11 @@ def untilted(
     table or on flat tops, so a tilt of a few degrees is the estimate's (a block seen by few
     points), which the robot would place it with."""
     q = np.asarray(q, dtype=np.float64)
-    best, best_tilt = q, math.inf
-    for rest in get_class(shape).resting:
-        q_rest_conj = quat_conjugate(rest.q_rest)
-        for c in quat_multiply(q[None, :], SYMMETRIES[shape].quaternions):
-            R = quat_to_matrix(quat_multiply(c, q_rest_conj))
-            tilt = math.acos(min(1.0, max(-1.0, float(R[2, 2]))))
-            if tilt < best_tilt - 1e-9:
-                yaw = math.atan2(R[1, 0] - R[0, 1], R[0, 0] + R[1, 1])
-                best = quat_multiply(quat_from_axis_angle([0.0, 0.0, 1.0], yaw), rest.q_rest)
-                best_tilt = tilt
-    if best_tilt > max_tilt_rad:
+    _, rest, R, tilt = _nearest_rest(shape, q)
+    if tilt > max_tilt_rad:
         return q
+    yaw = math.atan2(R[1, 0] - R[0, 1], R[0, 0] + R[1, 1])
+    best = quat_multiply(quat_from_axis_angle([0.0, 0.0, 1.0], yaw), rest.q_rest)
     return best if best[3] >= 0 else -best
 
 
