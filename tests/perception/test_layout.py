@@ -16,22 +16,28 @@ from .test_explain import _perceived, _render_single_colour
 CUBE, TCUBOID, CUBOID = 0, 4, 7
 
 
-def test_a_block_of_the_initial_layout_seen_twice_is_kept_once():
-    """The initial layout's blocks lie apart: a second detection standing inside another
-    (here a part of a cuboid fitted again, sunk 5 mm) is the same block and goes, the one
-    with fewer points; blocks that only touch side by side both stay."""
+def _a_layout_fitted_as(blocks, classes):
+    """The layout of ``blocks`` (``(shape, rest, xy, yaw)``), seen in random colours, each
+    block's own points fitted as the class given for it: the scene and the perception
+    result."""
     scene = SceneSpec(
-        (
-            ObjectSpec(0, "cuboid", _rested("cuboid", "lying", (0.0, 0.0), 0.0)),
-            ObjectSpec(1, "cube", _rested("cube", "upright", (0.0, 0.0306), 0.0)),
+        tuple(
+            ObjectSpec(k, shape, _rested(shape, rest, xy, yaw))
+            for k, (shape, rest, xy, yaw) in enumerate(blocks)
         ),
         (),
     )
     seen = _render_single_colour(scene, colours="random")
     ids = fuse_observation(seen).object_ids
-    result = _perceived(
-        seen, [(np.flatnonzero(ids == 0), CUBOID), (np.flatnonzero(ids == 1), CUBE)]
-    )
+    return scene, _perceived(seen, [(np.flatnonzero(ids == k), c) for k, c in enumerate(classes)])
+
+
+def test_a_block_of_the_initial_layout_seen_twice_is_kept_once():
+    """The initial layout's blocks lie apart: a second detection standing inside another
+    (here a part of a cuboid fitted again, sunk 5 mm) is the same block and goes, the one
+    with fewer points; blocks that only touch side by side both stay."""
+    touching = [("cuboid", "lying", (0.0, 0.0), 0.0), ("cube", "upright", (0.0, 0.0306), 0.0)]
+    _, result = _a_layout_fitted_as(touching, [CUBOID, CUBE])
     assert one_detection_per_block(result) is result  # touching blocks are two blocks
     cuboid = result.objects[0]
     T_sunk = cuboid.T_world_object.copy()
@@ -52,18 +58,8 @@ def test_a_block_the_classifier_misnames_takes_the_class_whose_mesh_explains_it(
     """A tcuboid on its edge (30 mm high, 15 mm wide) fitted as a cuboid: the fit is poor, the
     tcuboid's mesh explains the points, so the detection becomes a tcuboid where it stands. A
     block fitted well keeps its class."""
-    scene = SceneSpec(
-        (
-            ObjectSpec(0, "tcuboid", _rested("tcuboid", "edge", (0.0, 0.0), 0.4)),
-            ObjectSpec(1, "cube", _rested("cube", "upright", (0.0, 0.09), 0.0)),
-        ),
-        (),
-    )
-    seen = _render_single_colour(scene, colours="random")
-    ids = fuse_observation(seen).object_ids
-    misnamed = _perceived(
-        seen, [(np.flatnonzero(ids == 0), CUBOID), (np.flatnonzero(ids == 1), CUBE)]
-    )
+    apart = [("tcuboid", "edge", (0.0, 0.0), 0.4), ("cube", "upright", (0.0, 0.09), 0.0)]
+    scene, misnamed = _a_layout_fitted_as(apart, [CUBOID, CUBE])
     assert misnamed.objects[0].pose_fit.score < 0.8
     named = classes_from_geometry(misnamed)
     assert [d.class_index for d in named.objects] == [TCUBOID, CUBE]
