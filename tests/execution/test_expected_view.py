@@ -90,3 +90,12 @@ def test_a_block_out_of_every_view_is_not_judged(scene_and_look, expected):
     far.pop(1)  # the cube on top of it goes too
     check = expected.check(obs, shapes, far)
     assert check.agrees(0) is None
+
+
+def test_a_block_beyond_the_watched_region_is_not_judged(scene_and_look, expected):
+    scene, obs = scene_and_look
+    shapes, poses = _belief(scene)
+    ghost = {**shapes, 9: "cube"}
+    extra = {**poses, 9: Pose((0.0, 0.3, 0.015), poses[1].orientation)}  # on empty table
+    assert expected.check(obs, ghost, extra, [(0.0, 0.3)]).agrees(9) is False  # the rig sees it
+    assert expected.check(obs, ghost, extra, [(0.0, 0.0)]).agrees(9) is None

@@ -148,3 +148,22 @@ def test_a_refuted_look_moves_only_the_tracks_the_images_did_not_confirm(cell_wi
     assert len(kept) >= 3, (observer.last_seen, kept)
     err = np.linalg.norm(sighting.poses[moved].position_array - truth[moved].position_array)
     assert err < 0.004
+
+
+def test_a_far_detection_moves_only_a_track_the_images_refuted(cell_with_arm, models):
+    """The cylinder's track is lost; another cylinder track takes its detection (beyond the
+    3 cm gate) only where the images showed that track's place empty, not from out of view."""
+    cell, scene = cell_with_arm
+    tracks = {o.id: (o.class_index, o.pose) for o in scene.objects}
+    c, pose = tracks.pop(2)  # the cylinder, free on the table at (0.07, 0.03)
+    with cell.world.truth("test: score"):
+        truth = cell.world.poses()[2]
+    for believed_xy_m, moves in (((0.12, 0.09), True), ((0.07, 0.33), False)):
+        believed = Pose((*believed_xy_m, pose.position[2]), pose.orientation)
+        _, sighting = _one_look(cell, models, {**tracks, 9: (c, believed)})
+        assert sighting.source == "perception"
+        if moves:  # in the rig's view, on empty table: refuted, and given the cylinder
+            err = np.linalg.norm(sighting.poses[9].position_array - truth.position_array)
+            assert err < 0.004, err
+        else:  # beyond the rig's region: not judged, so no reason to move it
+            assert sighting.poses[9] == believed

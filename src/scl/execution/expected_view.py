@@ -66,8 +66,11 @@ class ExpectedViewConfig:
         min_agreement: a judged block must agree on at least this share of its pixels in
             every camera that sees it by ``min_block_pixels``.
         above_table_m: unexplained readings must lie at least this far above the table.
-        watch_radius_m: unexplained readings count within this distance (horizontal) of a
-            camera rig's centre.
+        watch_radius_m: unexplained readings count, and believed blocks are judged, within this
+            distance (horizontal) of a camera rig's centre. A block farther out is seen by the
+            rig's cameras, if at all, from one side and obliquely: its few pixels say nothing
+            reliable (a block at the edge of one rig's view refuted looks that another rig's
+            cameras, right above it, confirmed).
         max_unexplained_px: a camera with a clump of more unexplained pixels than this (after
             an opening that removes single-pixel noise) refutes the belief.
     """
@@ -194,26 +197,33 @@ class ExpectedView:
         watch_centers_xy: Sequence[tuple[float, float]] | None = None,
     ) -> SceneCheck:
         """Compare ``observation`` with the belief ``poses`` (see the module docstring).
-        ``watch_centers_xy``: the rig centres around which unexplained readings count
-        (default: the origin, the build area's rig)."""
+        ``watch_centers_xy``: the rig centres around which unexplained readings count and
+        blocks are judged (default: the origin, the build area's rig); blocks believed farther
+        out are rendered (their pixels are explained) but not judged."""
         self.set_belief(shapes, poses)
         centers = np.asarray(watch_centers_xy or [(0.0, 0.0)], dtype=np.float64)
+        watched = [
+            oid
+            for oid, pose in poses.items()
+            if np.min(np.hypot(*(pose.position_array[:2] - centers).T))
+            <= self.config.watch_radius_m
+        ]
         blocks: dict[int, list[BlockAgreement]] = {oid: [] for oid in poses}
         unexplained: dict[str, int] = {}
         for frame in table_calibrated(observation).frames:
-            for oid, agreement in self._compare(frame, poses, centers, unexplained):
+            for oid, agreement in self._compare(frame, watched, centers, unexplained):
                 blocks[oid].append(agreement)
         return SceneCheck({k: tuple(v) for k, v in blocks.items()}, unexplained, self.config)
 
     def _compare(
         self,
         frame: CameraFrame,
-        poses: Mapping[int, Pose],
+        judged: Sequence[int],
         centers: FloatArray,
         unexplained: dict[str, int],
     ):
-        """One camera: yield (object id, agreement) of every rendered block; record the
-        camera's largest clump of unexplained pixels in ``unexplained``."""
+        """One camera: yield (object id, agreement) of every block of ``judged`` the camera
+        sees; record the camera's largest clump of unexplained pixels in ``unexplained``."""
         cfg = self.config
         view = frame.view
         rendered, ids = self.render(view)
@@ -229,7 +239,7 @@ class ExpectedView:
         compared = valid & ~edges & (step <= cfg.max_slope * footprint_m)
         residual = observed - expected
         agree = np.abs(residual) <= cfg.depth_tolerance_m
-        for oid in poses:
+        for oid in judged:
             mine = compared & (ids == oid)
             n = int(np.count_nonzero(mine))
             if n:

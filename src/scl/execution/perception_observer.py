@@ -19,7 +19,10 @@ object it was told about. Block pixels the arm hides stay hidden.
   motion model), so a moved block is looked for where it was put. Detections are named after
   tracked objects by :func:`associate` (same class, one-to-one, nearest within ``gate_m``);
   detections left over are then given to tracks left over within ``reacquire_m`` (an object
-  that fell or was knocked away). Only detections near a rig's centre count (a block at the
+  that fell or was knocked away), but only to tracks the look gives a reason to move: the
+  images refuted them where they are believed (or, when no comparison ran, they are believed
+  inside a rig's view). A block out of view, or hidden, is not handed a far misreading of
+  another block. Only detections near a rig's centre count (a block at the
   edge of the view is seen from one side only). A tracked object nobody saw keeps its last
   pose: an occluded block has not moved, as far as the cameras can tell. :attr:`last_seen`
   says which ids the latest observation actually updated.
@@ -87,6 +90,7 @@ class _Look:
     images: list[Observation]
     confirms: bool
     agreeing: set[int]
+    refuted: set[int] | None
     detections: list[Detection] | None = None
 
 
@@ -152,9 +156,10 @@ class PerceptionObserver:
                     dets.append(Detection(len(dets), d.class_index, pose))
         return dets
 
-    def check(self, looks: list[Observation]) -> tuple[bool, set[int]]:
-        """Whether the rendered tracks explain every rig's images, and the ids the images show
-        where the tracks have them (seen agreeing by some rig and refuted by none)."""
+    def check(self, looks: list[Observation]) -> tuple[bool, set[int], set[int]]:
+        """Whether the rendered tracks explain every rig's images, the ids the images show
+        where the tracks have them (seen agreeing by some rig and refuted by none), and the ids
+        some rig's images refute."""
         if self._expected is None:
             self._expected = ExpectedView(self.config.expected_view)
         shapes = {oid: SHAPE_NAMES[c] for oid, (c, _) in self.tracks.items()}
@@ -171,7 +176,7 @@ class PerceptionObserver:
                     agree.add(oid)
                 elif verdict is False:
                     refuted.add(oid)
-        return confirms, agree - refuted
+        return confirms, agree - refuted, refuted
 
     def close(self) -> None:
         """Free the comparison's private renderer."""
@@ -198,9 +203,12 @@ class PerceptionObserver:
             look = replace(last, time_s=cell.time_s)
         else:
             images = self.look(cell)
-            confirms, agreeing = self.check(images) if self.config.check_first else (False, set())
+            if self.config.check_first:
+                confirms, agreeing, refuted = self.check(images)
+            else:
+                confirms, agreeing, refuted = False, set(), None
             self.confirmed += int(confirms)
-            look = _Look(cell.time_s, state, images, confirms, agreeing)
+            look = _Look(cell.time_s, state, images, confirms, agreeing, refuted)
         if not look.confirms and look.detections is None:
             look = replace(look, detections=self.detect(look.images))
         self._last = look
@@ -209,19 +217,32 @@ class PerceptionObserver:
             poses = {oid: pose for oid, (_, pose) in self.tracks.items()}
             return Sighting(poses, look.images[-1], "expected")
         assert look.detections is not None
-        return self._perceived(look.detections, look.images, look.agreeing)
+        return self._perceived(look.detections, look.images, look.agreeing, self._movable(look))
+
+    def _movable(self, look: _Look) -> set[int]:
+        """The tracks this look gives a reason to move far: those its images refuted, or, when
+        no comparison ran, those believed inside a rig's region of interest."""
+        if look.refuted is not None:
+            return set(look.refuted)
+        centers = np.asarray(self.config.rig_centers_xy, dtype=float)
+        return {
+            oid
+            for oid, (_, pose) in self.tracks.items()
+            if np.min(np.hypot(*(pose.position_array[:2] - centers).T)) <= self.config.roi_radius_m
+        }
 
     def _perceived(
-        self, dets: list[Detection], looks: list[Observation], keep: set[int]
+        self, dets: list[Detection], looks: list[Observation], keep: set[int], movable: set[int]
     ) -> Sighting:
         """Name the detections after the tracks and move the tracks to them, except those of
         ``keep``: the images showed them where the tracks have them (a detection of one of them
         is its, and moves it nowhere: perception's estimate is no better than a pose the
-        images confirm)."""
+        images confirm). Far detections (beyond ``gate_m``) go only to ``movable`` tracks."""
         known = [KnownObject(k, c, pose) for k, (c, pose) in self.tracks.items()]
         named = associate(dets, known, self.config.gate_m)
         rest_d = [d for d in dets if d.index not in named]
-        rest_k = [k for k in known if k.object_id not in set(named.values())]
+        taken = set(named.values())
+        rest_k = [k for k in known if k.object_id not in taken and k.object_id in movable]
         named.update(associate(rest_d, rest_k, self.config.reacquire_m))
         for d in dets:
             if d.index in named and named[d.index] not in keep:
