@@ -8,12 +8,12 @@ import numpy as np
 
 from scl.core.scene import ObjectSpec, SceneSpec
 from scl.perception.fusion import fuse_observation
-from scl.perception.layout import classes_from_geometry, one_detection_per_block
+from scl.perception.layout import agree_on_classes, classes_from_geometry, one_detection_per_block
 
 from .scenes import _rested
 from .test_explain import _perceived, _render_single_colour
 
-CUBE, TCUBOID, CUBOID = 0, 4, 7
+CUBE, CCUBOID, TCUBOID, CUBOID = 0, 2, 4, 7
 
 
 def _a_layout_fitted_as(blocks, classes):
@@ -66,3 +66,26 @@ def test_a_block_the_classifier_misnames_takes_the_class_whose_mesh_explains_it(
     truth = scene.objects[0].pose.position_array
     assert np.linalg.norm(named.objects[0].pose.position_array - truth) < 0.003
     assert named.objects[1] is misnamed.objects[1]
+
+
+def test_a_colour_read_as_two_classes_takes_the_class_both_scenes_explain_best():
+    """One colour per block in both scenes. The target shows a ccuboid's notch (open upward),
+    which the initial layout hides (notch down); the initial layout shows a cuboid whole. Read
+    the ccuboid as a cuboid in the target and the cuboid as a ccuboid in the initial layout:
+    each pair is fitted as both classes, and both scenes end with the true classes."""
+    target_blocks = [("cuboid", "lying", (0.0, 0.0), 0.3), ("ccuboid", "cradle", (0.0, 0.1), 0.0)]
+    initial_blocks = [("cuboid", "lying", (0.1, 0.0), 1.0), ("ccuboid", "arch", (0.1, 0.1), 0.5)]
+    _, target = _a_layout_fitted_as(target_blocks, [CUBOID, CUBOID])
+    _, initial = _a_layout_fitted_as(initial_blocks, [CCUBOID, CCUBOID])
+    agreed_target, agreed_initial = agree_on_classes(target, initial)
+    assert [d.class_index for d in agreed_target.objects] == [CUBOID, CCUBOID]
+    assert [d.class_index for d in agreed_initial.objects] == [CUBOID, CCUBOID]
+    assert agreed_target.objects[0] is target.objects[0]  # read alike: left as it was
+    assert agreed_initial.objects[1] is initial.objects[1]
+    grey = np.array([1 / 3, 1 / 3])  # blocks of one colour: the colour names none of them
+    target, initial = (
+        replace(r, objects=[replace(d, chromaticity=grey) for d in r.objects])
+        for r in (target, initial)
+    )
+    unchanged = agree_on_classes(target, initial)
+    assert [d.class_index for r in unchanged for d in r.objects] == [CUBOID] * 2 + [CCUBOID] * 2

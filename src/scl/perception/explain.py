@@ -194,7 +194,7 @@ def _reconcile_classes(
         alt = refit_as(result, proposal.index, proposal.class_index, cfg)
         if own.pose_fit is None or alt.pose_fit is None:
             continue
-        if _sink_m(alt.class_index, alt.pose_fit.T_world_object) > cfg.max_table_sink_m:
+        if table_sink_m(alt.class_index, alt.pose_fit.T_world_object) > cfg.max_table_sink_m:
             continue  # no block stands in the table
         if alt.pose_fit.score >= own.pose_fit.score - ecfg.class_fit_slack:
             objects[proposal.index] = alt
@@ -510,7 +510,7 @@ class _Search:
         return (
             h.fit.inlier_fraction >= self.ecfg.min_inliers
             and h.fit.free_space_violation <= self.ecfg.max_free_space
-            and _sink_m(h.class_index, h.fit.T_world_object) <= self.cfg.max_table_sink_m
+            and table_sink_m(h.class_index, h.fit.T_world_object) <= self.cfg.max_table_sink_m
         )
 
     def _explained(self, h: Hypothesis, indices: NDArray[np.intp]) -> int:
@@ -642,7 +642,7 @@ def _giving_way(
     return [*kept, *fits], taken
 
 
-def _sink_m(class_index: int, T_world_object: NDArray[np.float64]) -> float:
+def table_sink_m(class_index: int, T_world_object: NDArray[np.float64]) -> float:
     """How deep (m) the mesh of ``class_index`` at ``T_world_object`` reaches below the table
     (z = 0); 0 or less when it does not."""
     v = get_class(class_index).mesh.vertices @ T_world_object[:3, :3].T + T_world_object[:3, 3]

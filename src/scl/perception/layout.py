@@ -11,6 +11,12 @@ target. Two things the initial layout guarantees mend the inventory before it is
   every class, and a class whose mesh explains its points far better is taken
   (:func:`classes_from_geometry`; a tcuboid on its edge the classifier calls a cuboid).
 
+A block's colour names it in both scenes. Where one colour is read as one class in the target
+and another in the initial layout, one of the two readings is wrong, and often only one scene
+shows what tells the classes apart (a ccuboid lying with its notch down looks like a cuboid
+from above). Both detections are fitted as both classes, and the class whose two fits explain
+their points better together is taken for both (:func:`agree_on_classes`).
+
 Nothing here reads a scene file.
 """
 
@@ -18,9 +24,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+import numpy as np
+from numpy.typing import NDArray
+
 from scl.core.scene import SHAPE_NAMES
-from scl.perception.explain import explain_inventory, volume_inside, within_reach
+from scl.perception.explain import explain_inventory, table_sink_m, volume_inside, within_reach
 from scl.perception.pipeline import (
+    DetectedObject,
     PerceptionConfig,
     PerceptionModels,
     PerceptionResult,
@@ -38,12 +48,18 @@ class LayoutConfig:
         poor_score: a fit scoring below this is fitted as every class.
         good_score, score_gain: another class is taken when its fit scores at least
             ``good_score`` and ``score_gain`` more than the detection's own.
+        pair_max_chroma: a target detection and an initial one are the same block when their
+            chromaticities lie within this of each other and of no other detection.
+        joint_gain: the pair's other class is taken when the sum of its two fits' scores
+            beats the sum of the current classes' by more than this.
     """
 
     max_shared: float = 0.2
     poor_score: float = 0.8
     good_score: float = 0.95
     score_gain: float = 0.15
+    pair_max_chroma: float = 0.01
+    joint_gain: float = 0.05
 
 
 def read_against_inventory(
@@ -56,6 +72,7 @@ def read_against_inventory(
     the target's reconciled with it (:func:`~scl.perception.explain.explain_inventory`), as
     the method reads the two scenes."""
     initial = read_layout(initial, config)
+    target, initial = agree_on_classes(target, initial, config)
     return explain_inventory(target, initial.objects, models, config), initial
 
 
@@ -118,3 +135,63 @@ def classes_from_geometry(
         if best.pose_fit.score >= wanted:
             objects[k] = best
     return replace(result, objects=objects)
+
+
+def colour_pairs(
+    target: PerceptionResult, initial: PerceptionResult, max_chroma: float
+) -> list[tuple[int, int]]:
+    """``(target index, initial index)`` of the detections that one colour names in both
+    scenes: chromaticities within ``max_chroma`` of each other and of no other detection of
+    either scene (with blocks of one colour, nothing pairs)."""
+
+    def chroma(result: PerceptionResult) -> list[NDArray[np.float64] | None]:
+        return [d.chromaticity for d in result.objects]
+
+    a, b = chroma(target), chroma(initial)
+    near = np.full((len(a), len(b)), False)
+    for i, ca in enumerate(a):
+        for j, cb in enumerate(b):
+            if ca is not None and cb is not None:
+                near[i, j] = float(np.linalg.norm(np.subtract(ca, cb))) <= max_chroma
+    return [
+        (int(i), int(j))
+        for i, j in zip(*np.nonzero(near), strict=True)
+        if near[i].sum() == 1 and near[:, j].sum() == 1
+    ]
+
+
+def agree_on_classes(
+    target: PerceptionResult,
+    initial: PerceptionResult,
+    perception: PerceptionConfig | None = None,
+    config: LayoutConfig | None = None,
+) -> tuple[PerceptionResult, PerceptionResult]:
+    """``(target, initial)`` with every colour pair (:func:`colour_pairs`) of two classes read
+    as one: each detection is fitted as the other's class, and the class whose two fits score
+    more together, by ``joint_gain``, is taken for both (a fit reaching into the table is
+    refused)."""
+    cfg = config or LayoutConfig()
+    pcfg = perception or PerceptionConfig()
+    t_objects, i_objects = list(target.objects), list(initial.objects)
+    for i, j in colour_pairs(target, initial, cfg.pair_max_chroma):
+        a, b = t_objects[i], i_objects[j]
+        if a.class_index == b.class_index or a.pose_fit is None or b.pose_fit is None:
+            continue
+        a_as_b = refit_as(target, i, b.class_index, pcfg)
+        b_as_a = refit_as(initial, j, a.class_index, pcfg)
+        if a_as_b.pose_fit is None or b_as_a.pose_fit is None:
+            continue
+        as_target = a.pose_fit.score + b_as_a.pose_fit.score
+        as_initial = a_as_b.pose_fit.score + b.pose_fit.score
+        if as_target > as_initial + cfg.joint_gain and _stands(b_as_a, pcfg):
+            i_objects[j] = b_as_a
+        elif as_initial > as_target + cfg.joint_gain and _stands(a_as_b, pcfg):
+            t_objects[i] = a_as_b
+    return replace(target, objects=t_objects), replace(initial, objects=i_objects)
+
+
+def _stands(detection: DetectedObject, perception: PerceptionConfig) -> bool:
+    """Whether the detection's fitted mesh stays out of the table."""
+    assert detection.pose_fit is not None
+    sink = table_sink_m(detection.class_index, detection.pose_fit.T_world_object)
+    return sink <= perception.max_table_sink_m
