@@ -50,8 +50,10 @@ class LayoutConfig:
             ``good_score`` and ``score_gain`` more than the detection's own.
         pair_max_chroma: a target detection and an initial one are the same block when their
             chromaticities lie within this of each other and of no other detection.
-        joint_gain: the pair's other class is taken when the sum of its two fits' scores
-            beats the sum of the current classes' by more than this.
+        joint_gain, joint_min_score: a class is taken for both detections of a pair when the
+            sum of its two fits' scores beats the other class's by more than ``joint_gain`` and
+            each of its two fits scores at least ``joint_min_score`` (a block seen poorly in
+            one scene, far off at the edge of the view, decides nothing).
     """
 
     max_shared: float = 0.2
@@ -60,6 +62,7 @@ class LayoutConfig:
     score_gain: float = 0.15
     pair_max_chroma: float = 0.01
     joint_gain: float = 0.05
+    joint_min_score: float = 0.9
 
 
 def read_against_inventory(
@@ -168,8 +171,8 @@ def agree_on_classes(
 ) -> tuple[PerceptionResult, PerceptionResult]:
     """``(target, initial)`` with every colour pair (:func:`colour_pairs`) of two classes read
     as one: each detection is fitted as the other's class, and the class whose two fits score
-    more together, by ``joint_gain``, is taken for both (a fit reaching into the table is
-    refused)."""
+    more together, by ``joint_gain``, and each at least ``joint_min_score``, is taken for both
+    (a fit reaching into the table is refused)."""
     cfg = config or LayoutConfig()
     pcfg = perception or PerceptionConfig()
     t_objects, i_objects = list(target.objects), list(initial.objects)
@@ -181,13 +184,18 @@ def agree_on_classes(
         b_as_a = refit_as(initial, j, a.class_index, pcfg)
         if a_as_b.pose_fit is None or b_as_a.pose_fit is None:
             continue
-        as_target = a.pose_fit.score + b_as_a.pose_fit.score
-        as_initial = a_as_b.pose_fit.score + b.pose_fit.score
-        if as_target > as_initial + cfg.joint_gain and _stands(b_as_a, pcfg):
+        as_target = (a.pose_fit.score, b_as_a.pose_fit.score)
+        as_initial = (a_as_b.pose_fit.score, b.pose_fit.score)
+        if _beats(as_target, as_initial, cfg) and _stands(b_as_a, pcfg):
             i_objects[j] = b_as_a
-        elif as_initial > as_target + cfg.joint_gain and _stands(a_as_b, pcfg):
+        elif _beats(as_initial, as_target, cfg) and _stands(a_as_b, pcfg):
             t_objects[i] = a_as_b
     return replace(target, objects=t_objects), replace(initial, objects=i_objects)
+
+
+def _beats(scores: tuple[float, float], other: tuple[float, float], cfg: LayoutConfig) -> bool:
+    """Whether one class's two fit scores (target, initial) decide against the other's."""
+    return sum(scores) > sum(other) + cfg.joint_gain and min(scores) >= cfg.joint_min_score
 
 
 def _stands(detection: DetectedObject, perception: PerceptionConfig) -> bool:
