@@ -8,7 +8,11 @@ import numpy as np
 
 from scl.core.scene import ObjectSpec, SceneSpec
 from scl.perception.fusion import fuse_observation
-from scl.perception.layout import agree_on_classes, classes_from_geometry, one_detection_per_block
+from scl.perception.layout import (
+    classes_from_geometry,
+    classes_from_target,
+    one_detection_per_block,
+)
 
 from .scenes import _rested
 from .test_explain import _perceived, _render_single_colour
@@ -68,24 +72,23 @@ def test_a_block_the_classifier_misnames_takes_the_class_whose_mesh_explains_it(
     assert named.objects[1] is misnamed.objects[1]
 
 
-def test_a_colour_read_as_two_classes_takes_the_class_both_scenes_explain_best():
-    """One colour per block in both scenes. The target shows a ccuboid's notch (open upward),
-    which the initial layout hides (notch down); the initial layout shows a cuboid whole. Read
-    the ccuboid as a cuboid in the target and the cuboid as a ccuboid in the initial layout:
-    each pair is fitted as both classes, and both scenes end with the true classes."""
+def test_an_initial_block_read_as_another_class_than_its_colour_in_the_target_takes_it():
+    """One colour per block in both scenes. The initial layout shows a cuboid whole, which it
+    reads as a ccuboid (notch down, hidden); the target reads it a cuboid, and the ccuboid's
+    mesh explains the target's points poorly: the inventory takes the cuboid. The other pair
+    (the target misreads a ccuboid whose notch it shows as a cuboid; the initial layout's
+    ccuboid explains the target's points better) is left for the reading against the
+    inventory."""
     target_blocks = [("cuboid", "lying", (0.0, 0.0), 0.3), ("ccuboid", "cradle", (0.0, 0.1), 0.0)]
     initial_blocks = [("cuboid", "lying", (0.1, 0.0), 1.0), ("ccuboid", "arch", (0.1, 0.1), 0.5)]
     _, target = _a_layout_fitted_as(target_blocks, [CUBOID, CUBOID])
     _, initial = _a_layout_fitted_as(initial_blocks, [CCUBOID, CCUBOID])
-    agreed_target, agreed_initial = agree_on_classes(target, initial)
-    assert [d.class_index for d in agreed_target.objects] == [CUBOID, CCUBOID]
-    assert [d.class_index for d in agreed_initial.objects] == [CUBOID, CCUBOID]
-    assert agreed_target.objects[0] is target.objects[0]  # read alike: left as it was
-    assert agreed_initial.objects[1] is initial.objects[1]
+    mended = classes_from_target(target, initial)
+    assert [d.class_index for d in mended.objects] == [CUBOID, CCUBOID]
+    assert mended.objects[1] is initial.objects[1]
     grey = np.array([1 / 3, 1 / 3])  # blocks of one colour: the colour names none of them
     target, initial = (
         replace(r, objects=[replace(d, chromaticity=grey) for d in r.objects])
         for r in (target, initial)
     )
-    unchanged = agree_on_classes(target, initial)
-    assert [d.class_index for r in unchanged for d in r.objects] == [CUBOID] * 2 + [CCUBOID] * 2
+    assert [d.class_index for d in classes_from_target(target, initial).objects] == [CCUBOID] * 2

@@ -14,8 +14,11 @@ target. Two things the initial layout guarantees mend the inventory before it is
 A block's colour names it in both scenes. Where one colour is read as one class in the target
 and another in the initial layout, one of the two readings is wrong, and often only one scene
 shows what tells the classes apart (a ccuboid lying with its notch down looks like a cuboid
-from above). Both detections are fitted as both classes, and the class whose two fits explain
-their points better together is taken for both (:func:`agree_on_classes`).
+from above). Both detections are fitted as both classes, and where the target's class explains
+the two scenes' points clearly better the inventory takes it (:func:`classes_from_target`).
+The other way round is left to the reading of the target against the inventory, whose search
+fits the target's blocks together (changing the target's class here first, with one refit,
+took that search's reading by colour away, and its better poses, on a development scene).
 
 Nothing here reads a scene file.
 """
@@ -74,8 +77,7 @@ def read_against_inventory(
     """``(target, initial)``: the initial scene's perception mended (:func:`read_layout`) and
     the target's reconciled with it (:func:`~scl.perception.explain.explain_inventory`), as
     the method reads the two scenes."""
-    initial = read_layout(initial, config)
-    target, initial = agree_on_classes(target, initial, config)
+    initial = classes_from_target(target, read_layout(initial, config), config)
     return explain_inventory(target, initial.objects, models, config), initial
 
 
@@ -163,34 +165,36 @@ def colour_pairs(
     ]
 
 
-def agree_on_classes(
+def classes_from_target(
     target: PerceptionResult,
     initial: PerceptionResult,
     perception: PerceptionConfig | None = None,
     config: LayoutConfig | None = None,
-) -> tuple[PerceptionResult, PerceptionResult]:
-    """``(target, initial)`` with every colour pair (:func:`colour_pairs`) of two classes read
-    as one: each detection is fitted as the other's class, and the class whose two fits score
-    more together, by ``joint_gain``, and each at least ``joint_min_score``, is taken for both
-    (a fit reaching into the table is refused)."""
+) -> PerceptionResult:
+    """``initial`` with every detection that a colour pairs with a target detection of
+    another class (:func:`colour_pairs`) refitted as the target's class, where that class's
+    two fits decide against the initial class's: they score more together, by
+    ``joint_gain``, and each at least ``joint_min_score`` (and the refit stays out of the
+    table). The target is left to be read against the mended inventory
+    (:func:`~scl.perception.explain.explain_inventory`)."""
     cfg = config or LayoutConfig()
     pcfg = perception or PerceptionConfig()
-    t_objects, i_objects = list(target.objects), list(initial.objects)
+    objects = list(initial.objects)
     for i, j in colour_pairs(target, initial, cfg.pair_max_chroma):
-        a, b = t_objects[i], i_objects[j]
+        a, b = target.objects[i], objects[j]
         if a.class_index == b.class_index or a.pose_fit is None or b.pose_fit is None:
             continue
-        a_as_b = refit_as(target, i, b.class_index, pcfg)
         b_as_a = refit_as(initial, j, a.class_index, pcfg)
-        if a_as_b.pose_fit is None or b_as_a.pose_fit is None:
+        if b_as_a.pose_fit is None or not _stands(b_as_a, pcfg):
+            continue
+        a_as_b = refit_as(target, i, b.class_index, pcfg)
+        if a_as_b.pose_fit is None:
             continue
         as_target = (a.pose_fit.score, b_as_a.pose_fit.score)
         as_initial = (a_as_b.pose_fit.score, b.pose_fit.score)
-        if _beats(as_target, as_initial, cfg) and _stands(b_as_a, pcfg):
-            i_objects[j] = b_as_a
-        elif _beats(as_initial, as_target, cfg) and _stands(a_as_b, pcfg):
-            t_objects[i] = a_as_b
-    return replace(target, objects=t_objects), replace(initial, objects=i_objects)
+        if _beats(as_target, as_initial, cfg):
+            objects[j] = b_as_a
+    return replace(initial, objects=objects)
 
 
 def _beats(scores: tuple[float, float], other: tuple[float, float], cfg: LayoutConfig) -> bool:
