@@ -52,11 +52,13 @@ class LayoutConfig:
         good_score, score_gain: another class is taken when its fit scores at least
             ``good_score`` and ``score_gain`` more than the detection's own.
         pair_max_chroma: a target detection and an initial one are the same block when their
-            chromaticities lie within this of each other and of no other detection.
-        joint_gain, joint_min_score: a class is taken for both detections of a pair when the
-            sum of its two fits' scores beats the other class's by more than ``joint_gain`` and
-            each of its two fits scores at least ``joint_min_score`` (a block seen poorly in
-            one scene, far off at the edge of the view, decides nothing).
+            chromaticities lie within this of each other and of no other detection of the
+            other scene.
+        joint_gain, joint_min_score: the initial detection of a pair takes the target's class
+            when the sum of that class's two fits' scores beats the initial class's by more
+            than ``joint_gain`` and each of its two fits scores at least ``joint_min_score``
+            (a block seen poorly in one scene, far off at the edge of the view, decides
+            nothing).
     """
 
     max_shared: float = 0.2
@@ -147,7 +149,7 @@ def colour_pairs(
 ) -> list[tuple[int, int]]:
     """``(target index, initial index)`` of the detections that one colour names in both
     scenes: chromaticities within ``max_chroma`` of each other and of no other detection of
-    either scene (with blocks of one colour, nothing pairs)."""
+    the other scene (with blocks of one colour, nothing pairs)."""
 
     def chroma(result: PerceptionResult) -> list[NDArray[np.float64] | None]:
         return [d.chromaticity for d in result.objects]
