@@ -94,6 +94,11 @@ def test_evaluate_reports_the_contract_summary(capsys):
     assert s["objects"] == [3, 4] and s["levels"] == [2, 2]
     for key in ("success_rate", "completion_rate"):
         assert 0.0 <= s[key] <= 1.0
+    lo, hi = s["success_wilson95"]  # 95 % intervals, and the code that ran
+    assert 0.0 <= lo <= s["success_rate"] <= hi <= 1.0 and hi - lo > 0.1  # 2 episodes: wide
+    lo, hi = s["completion_normal95"]
+    assert lo <= s["completion_rate"] <= hi
+    assert s["commit"] is None or len(s["commit"]) == 40
     for key in ("steps_per_object", "position_error", "orientation_error",
                 "orientation_error_sym", "planning_time_s"):  # fmt: skip
         assert set(s[key]) == {"mean", "std"}
@@ -104,6 +109,8 @@ def test_evaluate_reports_the_contract_summary(capsys):
     assert rc == 0
     held_out = json.loads(capsys.readouterr().out)
     assert held_out["split"] == "heldout"
+    assert held_out["completion_normal95"] is None  # one episode gives no interval
+    assert held_out["success_wilson95"] is not None
 
 
 def test_evaluate_runs_the_robot_on_compact_structures(capsys):

@@ -590,6 +590,7 @@ def evaluate_planner(
     ``wall_s`` of the episodes run (benchmarks/scaling.py)."""
     import tempfile
 
+    from scl.core.provenance import git_commit
     from scl.distributed.backends import (
         BackendSpec,
         FaultHook,
@@ -648,6 +649,7 @@ def evaluate_planner(
         settings["family"] = family
     if in_hand != "estimated":
         settings["in_hand_pose"] = in_hand
+    commit = git_commit()  # the code the episodes run, taken before they start
     scratch = tempfile.TemporaryDirectory(prefix="scl-evaluate-") if out is None else None
     try:
         records = EpisodeRecords(out if scratch is None else scratch.name, settings)
@@ -684,7 +686,11 @@ def evaluate_planner(
                 f"episode {first}: {error}); the others are recorded"
                 + (": rerun the same command to retry them" if out is not None else "")
             )
-        summary = {**settings, **summarize_episodes(records.rows(num_scenes))}
+        summary = {
+            **settings,
+            "commit": commit,
+            **summarize_episodes(records.rows(num_scenes)),
+        }
         if scratch is None:
             records.write_summary(summary)
         return summary
@@ -729,15 +735,25 @@ def _run_episodes(records, task, spec, shards, num_scenes, progress, failed) -> 
 
 
 def summarize_episodes(rows: list[dict]) -> dict:
-    """The metrics of an evaluation over its episode rows (:func:`evaluate_episode`)."""
+    """The metrics of an evaluation over its episode rows (:func:`evaluate_episode`), with 95 %
+    intervals: Wilson's for the success rate, the normal one for the completion (``null``
+    where too few episodes give none)."""
+    from scl.core.stats import mean_interval, wilson_interval
     from scl.execution.result import mean_std
 
     def flat(key: str) -> list[float]:
         return [v for r in rows for v in r[key]]
 
+    def interval(bounds: tuple[float, float]) -> list[float] | None:
+        return [float(b) for b in bounds] if all(np.isfinite(bounds)) else None
+
+    successes = sum(bool(r["success"]) for r in rows)
+    completions = [float(r["completion"]) for r in rows]
     return {
         "success_rate": float(np.mean([r["success"] for r in rows])),
+        "success_wilson95": interval(wilson_interval(successes, len(rows))),
         "completion_rate": float(np.mean([r["completion"] for r in rows])),
+        "completion_normal95": interval(mean_interval(completions)),
         "steps_per_object": mean_std([r["steps_per_object"] for r in rows]),
         "planning_steps_per_object": mean_std(
             [r.get("planning_steps", r["planned"]) / max(1, r["objects"]) for r in rows]
@@ -829,7 +845,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         return 0
     print(
         f"{summary['planner']}: {summary['num_scenes']} scenes, success "
-        f"{summary['success_rate']:.3f}, completion {summary['completion_rate']:.4f}, "
+        f"{summary['success_rate']:.3f}{_bounds(summary['success_wilson95'])}, completion "
+        f"{summary['completion_rate']:.4f}{_bounds(summary['completion_normal95'])}, "
         f"steps/object {summary['steps_per_object']['mean']:.3f}, position error "
         f"{_mm(summary['position_error']['mean'])}, sym. orientation error "
         f"{_number(summary['orientation_error_sym']['mean'], '.4f')}, planning "
@@ -837,6 +854,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         + (f"; episodes and summary in {args.out}" if args.out else "")
     )
     return 0
+
+
+def _bounds(interval: list[float] | None) -> str:
+    """`` (95 %: lo–hi)`` of an interval, or nothing where there is none."""
+    return "" if interval is None else f" (95 %: {interval[0]:.3f}–{interval[1]:.3f})"
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
