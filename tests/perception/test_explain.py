@@ -251,6 +251,38 @@ def test_a_column_cut_at_the_wrong_height_is_read_again_block_by_block_from_the_
     assert not _near_truth(kept, target)
 
 
+def test_a_column_read_with_its_two_blocks_swapped_is_read_again_by_the_colours_classes():
+    """A scuboid on a cube, cut at the scuboid's height: a "scuboid" at the bottom, a "cube"
+    over it. Both readings explain the column's surface alike and match the inventory's
+    counts; only the colours say which block is which, so the reading by colour is taken for
+    the points it gives to blocks of their colours' classes."""
+    target = SceneSpec(
+        (
+            ObjectSpec(0, "cube", _rested("cube", "upright", (0.0, 0.0), 0.3)),
+            ObjectSpec(1, "scuboid", _rested("scuboid", "flat", (0.0, 0.0), 0.4, z_base=0.03)),
+        ),
+        ((1, 0),),
+    )
+    initial = SceneSpec(
+        (
+            ObjectSpec(0, "cube", _rested("cube", "upright", (0.0, 0.08), 1.0)),
+            ObjectSpec(1, "scuboid", _rested("scuboid", "flat", (0.0, -0.08), 0.5)),
+        ),
+        (),
+    )
+    seen_target, t_cloud, inventory = _seen_in_colour(target, initial)
+    z = t_cloud.points_world[:, 2]
+    block = t_cloud.object_ids >= 0
+    high, low = np.flatnonzero(block & (z > 0.015)), np.flatnonzero(block & (z <= 0.015))
+    CUBE, SCUBOID = 0, 3
+    swapped = _perceived(seen_target, [(low, SCUBOID), (high, CUBE)])
+    out = explain_inventory(swapped, inventory, NO_MODELS)
+    assert _near_truth(out, target), [(d.class_index, d.pose.position) for d in out.objects]
+    colourless = ExplainConfig(use_colours=False)
+    kept = explain_inventory(swapped, inventory, NO_MODELS, explain=colourless)
+    assert not _near_truth(kept, target)
+
+
 def test_a_cube_read_as_a_cuboid_reaching_into_its_support_is_read_again_by_its_colour():
     """A cube on a lying cuboid, its detection holding the cuboid's points under it as well:
     one upright "cuboid" through both. The counts say a cube is missing and a cuboid too many;

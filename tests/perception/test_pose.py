@@ -16,6 +16,7 @@ from scl.perception.pose import (
     free_space_violation,
     initial_rotations,
     model_surface,
+    nudge_from_free_space,
 )
 
 
@@ -105,6 +106,33 @@ def test_free_space_check_flags_a_model_the_cameras_see_through(scene_and_obs):
     # Floating 4 cm above its true place: every camera sees the table/cuboid behind it.
     bad, checked = free_space_violation(at_truth + np.array([0, 0, 0.04]), normals, views, 0.006)
     assert bad / checked > 0.8
+
+
+def test_a_model_slid_along_its_hidden_length_is_moved_back_out_of_free_space(scene_and_obs):
+    """Only the middle of a lying tcuboid is seen (as under a block across it): its points
+    hold the model equally well anywhere along its length, but slid 4 mm one way its end
+    sticks out where the cameras see the table. The nudge moves it back."""
+    scene, obs = scene_and_obs
+    cloud = fuse_observation(obs)
+    views = DepthView.from_observation(obs)
+    block = scene.object(4)
+    T = block.pose.as_matrix()
+    mine = np.flatnonzero(cloud.object_ids == block.id)
+    along = (cloud.points_world[mine] - T[:3, 3]) @ T[:3, 2]  # the long (object z) axis
+    middle = mine[np.abs(along) < 0.015]
+    slid = T.copy()
+    slid[:3, 3] += 0.004 * T[:3, 2]
+    s = model_surface(block.class_index)
+    normals = s.normals_object @ slid[:3, :3].T
+    slid_points = s.points_object @ slid[:3, :3].T + slid[:3, 3]
+    bad, checked = free_space_violation(slid_points, normals, views, 0.006)
+    out = nudge_from_free_space(
+        cloud.points_world[middle], cloud.view_dirs_world[middle], block.class_index, slid,
+        views=views,
+    )  # fmt: skip
+    assert bad / checked > 0.02
+    assert np.linalg.norm(out.pose.position_array - block.pose.position_array) < 0.0015
+    assert out.free_space_violation < bad / checked
 
 
 def test_too_few_points_is_an_error():

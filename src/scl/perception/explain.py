@@ -13,7 +13,8 @@ the inventory (the initial scene's detections: their classes and colours) in thr
    them about as well.
 2. **Colours** (:meth:`_Search.by_colour`): the target read again block by block, each
    inventory block fitted to the points of its colour; taken when it explains more points
-   without moving the counts away from the inventory's.
+   without moving the counts away from the inventory's, or as many points, more of them by a
+   block of their colour's class.
 3. **Counts**: while the target's class counts differ from the inventory's, hypotheses that
    bring them closer are tried, each judged by how well the meshes explain the observed points
    and whether they stand in space the cameras see as free:
@@ -56,7 +57,7 @@ from scl.perception.pipeline import (
     majority_source_id,
     refit_as,
 )
-from scl.perception.pose import surface_distance
+from scl.perception.pose import nudge_from_free_space, surface_distance
 from scl.perception.refine import (
     Hypothesis,
     RefineConfig,
@@ -86,7 +87,9 @@ class ExplainConfig:
             class counts as close to the inventory and explains more points, by at least
             ``colour_gain`` of them; or when it brings the counts closer and explains at most
             ``colour_count_slack`` of them fewer (a cube read as a cuboid takes a few of its
-            neighbour's points, which the neighbour explains as well).
+            neighbour's points, which the neighbour explains as well); or when it explains at
+            most ``colour_count_slack`` fewer and ``colour_gain`` more of them by a block of
+            the class their colour has on the table.
         max_rounds: count-repair rounds (each takes at most one hypothesis).
         explained_slack: a hypothesis may explain this share fewer of the points than what it
             replaces.
@@ -107,6 +110,9 @@ class ExplainConfig:
         drop_interpenetration, drop_explained: a detection of a class in excess is dropped
             when this share of it lies inside another block, or this share of its points is
             explained by the others.
+        nudge_above_free_space: a fit whose model the cameras see through at more than this
+            share of its points is moved a few millimetres along its axes where that scores
+            better (:func:`~scl.perception.pose.nudge_from_free_space`).
     """
 
     class_fit_slack: float = 0.02
@@ -129,6 +135,7 @@ class ExplainConfig:
     max_interpenetration: float = 0.05
     drop_interpenetration: float = 0.3
     drop_explained: float = 0.9
+    nudge_above_free_space: float = 0.05
 
 
 def explain_inventory(
@@ -277,12 +284,15 @@ class _Search:
         fewest points first, until the rest stand apart. The reading is taken when its class
         counts are as close to the inventory and it explains more of the points
         (``colour_gain``), or when its counts are closer and it explains about as many
-        (``colour_count_slack``). It mends a wall of like blocks whose detections each straddle
-        two of them, and a cube and a cuboid of one column read as each other. Without colours
+        (``colour_count_slack``), or when it explains about as many and more of them
+        (``colour_gain``) by a block of the class of their colour's inventory block. It mends a
+        wall of like blocks whose detections each straddle two of them, a cube and a cuboid of
+        one column read as each other, and a column's two blocks read swapped. Without colours
         (one colour for all, or one per class) nothing changes.
         """
         ecfg = self.ecfg
         colours = [d.chromaticity for d in inventory]
+        inventory_classes = [d.class_index for d in inventory]
         if len(inventory) < 2 or any(c is None for c in colours):
             return None
         inv = np.asarray(colours, dtype=np.float64)
@@ -326,9 +336,28 @@ class _Search:
         before = self._explained_all(hyps, everything)
         after = self._explained_all(reading, everything)
         wanted = -ecfg.colour_count_slack if closer else ecfg.colour_gain
-        if after < before + wanted * len(everything):
+        if after >= before + wanted * len(everything):
+            return reading
+        # As many points explained, but by blocks of their colours' classes: a cube under a
+        # scuboid and a scuboid under a cube show one column's surface alike.
+        if after < before - ecfg.colour_count_slack * len(everything):
             return None
-        return reading
+        point_class = np.where(owned, np.asarray(inventory_classes)[nearest], -1)
+        gain = self._agreeing(reading, everything, point_class) - self._agreeing(
+            hyps, everything, point_class
+        )
+        return reading if gain >= ecfg.colour_gain * len(everything) else None
+
+    def _agreeing(
+        self, hyps: list[Hypothesis], indices: NDArray[np.intp], point_class: NDArray[np.intp]
+    ) -> int:
+        """How many of ``indices`` a hypothesis of their colour's class explains
+        (``point_class``: per cloud point, the class of the inventory block of its colour,
+        -1 for none)."""
+        hit = np.zeros(len(indices), dtype=bool)
+        for h in hyps:
+            hit |= (point_class[indices] == h.class_index) & self._explains(h, indices)
+        return int(np.count_nonzero(hit))
 
     def _explained_all(self, hyps: list[Hypothesis], indices: NDArray[np.intp]) -> int:
         """How many of ``indices`` some hypothesis's mesh explains."""
@@ -502,6 +531,17 @@ class _Search:
             classes=[class_index],
             fallback=anchored,
         )
+        if h.fit.free_space_violation > self.ecfg.nudge_above_free_space:
+            nudged = nudge_from_free_space(
+                self.cloud.points_world[indices],
+                self.cloud.view_dirs_world[indices],
+                class_index,
+                h.fit.T_world_object,
+                views=self.views,
+                config=replace(self.cfg.pose, seed=self.seed),
+            )
+            if nudged.score > h.fit.score:
+                h = replace(h, fit=nudged)
         return h
 
     def _good(self, h: Hypothesis) -> bool:

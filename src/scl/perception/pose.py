@@ -636,6 +636,49 @@ def refine_pose(
     )
 
 
+def nudge_from_free_space(
+    points_world: NDArray[np.float64],
+    view_dirs_world: NDArray[np.float64],
+    class_index: int,
+    T_world_object: NDArray[np.float64],
+    *,
+    views: tuple[DepthView, ...],
+    config: PoseConfig | None = None,
+    steps_m: tuple[float, ...] = (0.001, 0.002, 0.003, 0.004),
+    rounds: int = 2,
+) -> PoseEstimate:
+    """A pose, or the pose moved by a few millimetres along one of the object's own axes,
+    whichever scores best (inliers − free-space and table penalties, as the estimator ranks).
+
+    ICP only pulls the model onto the points. A block seen in parts, such as a lying cuboid
+    whose middle is hidden by the block standing on it, can slide along its hidden length
+    until an end sticks out into space the cameras see as free; the score sees it, ICP does
+    not. Each round tries every axis, both ways, every step, around the best so far."""
+    cfg = config or PoseConfig()
+    surface = model_surface(class_index)
+    rng = np.random.default_rng(cfg.seed)
+    idx = np.arange(len(points_world))
+    if len(idx) > cfg.refine_points:
+        idx = np.sort(rng.choice(len(idx), size=cfg.refine_points, replace=False))
+    points = np.asarray(points_world, dtype=np.float64)[idx]
+    dirs = np.asarray(view_dirs_world, dtype=np.float64)[idx]
+    R = np.asarray(T_world_object, dtype=np.float64)[:3, :3]
+    t = np.asarray(T_world_object, dtype=np.float64)[:3, 3]
+    shifts = np.array([[0.0, 0.0, 0.0]] + [
+        sign * step * R[:, axis] for axis in range(3) for sign in (-1.0, 1.0) for step in steps_m
+    ])  # fmt: skip
+    best = None
+    for _ in range(rounds):
+        batch = _Batch(np.repeat(R[None], len(shifts), axis=0), t + shifts)
+        best = _refine_and_score(
+            surface, batch, points, dirs, views, cfg, 0, cfg.gate_end_m, len(shifts)
+        )
+        if np.allclose(best.T_world_object[:3, 3], t):
+            break
+        t = best.T_world_object[:3, 3]
+    return best
+
+
 def surface_distance(
     class_index: int,
     T_world_object: NDArray[np.float64],
