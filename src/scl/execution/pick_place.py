@@ -36,6 +36,16 @@ from scl.execution.planning_scene import Held
 from scl.execution.tasks import GAVE_WAY, HANDED_OVER, LegOutcome, at_height, translated
 from scl.execution.two_arms import TRANSPORT_FUTURE_EVERY_STEPS
 
+SAME_BRANCH_RAD = 0.5
+"""A configuration solved again for a corrected pose is on the planned IK branch when no joint
+moved farther than this (an in-hand correction of millimetres moves the joints by hundredths of
+a radian; another branch differs by more than a radian)."""
+
+
+def other_branch(q_rad: np.ndarray, q_planned_rad: np.ndarray) -> bool:
+    """Whether ``q_rad`` left the IK branch of ``q_planned_rad`` (:data:`SAME_BRANCH_RAD`)."""
+    return float(np.max(np.abs(np.asarray(q_rad) - np.asarray(q_planned_rad)))) > SAME_BRANCH_RAD
+
 
 class PickPlaceMixin:
     """Pick-and-place legs of an :class:`~scl.execution.executor.Episode` (module docstring)."""
@@ -151,7 +161,9 @@ class PickPlaceMixin:
             q_above = arm.solve_ik(
                 at_height(tool_release, hover_place), plan.q_above_place, accept=upright(arm)
             )
-            if q_above is None:
+            if q_above is None or other_branch(q_above, plan.q_above_place):
+                # No IK for the corrected release, or only on another branch than the one the
+                # plan checked (a wrist at its joint limit flips): the planned release.
                 q_above = plan.q_above_place
                 tool_release = plan.tool_release
             self.carrying[i] = True
