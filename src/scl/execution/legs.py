@@ -215,6 +215,25 @@ MAX_LINE_JUMP_RAD = 1.2
 joint; more is another IK branch (the line would swing the arm through a singularity)."""
 
 
+JOINT_LIMIT_MARGIN_RAD = 0.3
+"""A planned configuration keeps its joints this far inside their limits where a whole turn
+of the joint allows it (the same arm, the joint turned by 2π): the straight lines of a leg,
+and a release solved again for an in-hand correction, move the joints a little on from the
+plan, and a joint at its limit cannot follow on that branch."""
+
+
+def away_from_limits(q_rad: FloatArray, lower_rad: FloatArray, upper_rad: FloatArray) -> FloatArray:
+    """``q_rad`` with every joint within :data:`JOINT_LIMIT_MARGIN_RAD` of a limit turned a
+    whole turn inwards, where that stays inside the other limit by the margin."""
+    q = np.array(q_rad, dtype=np.float64)
+    margin, turn = JOINT_LIMIT_MARGIN_RAD, 2.0 * math.pi
+    low = (q - lower_rad < margin) & (q + turn <= upper_rad - margin)
+    high = (upper_rad - q < margin) & (q - turn >= lower_rad + margin)
+    q[low] += turn
+    q[high] -= turn
+    return q
+
+
 def _branch_chains(
     arm: Arm,
     accept,
@@ -222,13 +241,14 @@ def _branch_chains(
     stages: tuple[tuple[str, Pose], ...],
 ) -> Iterator[list[FloatArray] | str]:
     """Configurations for ``stages`` (name, tool pose), each chain on one IK branch: for every
-    accepted solution of the first, most constrained pose (nearest to ``seed_rad`` first), the
-    nearest solutions of the next poses, or why that branch has none. At least one item."""
+    accepted solution of the first, most constrained pose (nearest to ``seed_rad`` first; a
+    joint at a limit turned a whole turn inwards, :func:`away_from_limits`), the nearest
+    solutions of the next poses, or why that branch has none. At least one item."""
     first, *rest = stages
     found = False
     for q0 in arm.ik_solutions(first[1], seed_rad, accept=accept):
         found = True
-        chain = [q0]
+        chain = [away_from_limits(q0, arm.spec.lower_array, arm.spec.upper_array)]
         why = None
         for name, pose in rest:
             q = arm.solve_ik(pose, chain[-1], accept=accept)
