@@ -233,6 +233,17 @@ def test_a_block_no_grasp_reaches_where_it_lies_is_pushed_looked_at_and_placed()
     assert result.objects[0].in_place
 
 
+def test_a_block_without_a_route_waits_for_the_other_work_before_it_is_pushed() -> None:
+    """Cube 1 under the overhang has no route while cube 0 is still to be placed: 1 is deferred
+    (the work done since may give it a route, and a push is the riskier way), 0 is placed,
+    and then 1, still without a route and the last work left, is pushed out and placed."""
+    initial = SceneSpec((obj(0, "cube", (0.0, 0.3, 0.015)), *_pillar_with_overhang(-0.037)))
+    _, result = _run(initial, {1: _at(0.1, 0.2, 0.015), 0: _at(0.15, -0.2, 0.015)})
+    done = [(a.object_id, a.kind) for a in result.actions if a.success]
+    assert done == [(0, "place"), (1, "push"), (1, "place")], result.actions
+    assert result.success, (result.failure, result.events)
+
+
 def test_an_object_without_a_route_is_tried_again_after_other_moves() -> None:
     """Cube 0 partly under a lying cuboid (3) that the plan moves after it: no route for 0 at
     first (every lift hits 3; pushes are switched off here), so 0 waits until another action

@@ -217,9 +217,10 @@ class ExecutorConfig:
     push: PushConfig = field(default_factory=PushConfig)
     max_pushes_per_object: int = 2
     push_routes_tried: int = 3
-    """Closed loop: an object on the table with no route is pushed towards the arm (at most
-    ``max_pushes_per_object`` times), along the first of the checked pushes — at most
-    ``push_routes_tried`` searched — after which the route search finds a route."""
+    """Closed loop: an object on the table with no route, deferred once before or the last work
+    left, is pushed towards the arm (at most ``max_pushes_per_object`` times), along the first of
+    the checked pushes — at most ``push_routes_tried`` searched — after which the route search
+    finds a route."""
     max_unbuilds_per_object: int = 1
     unbuild_radius_m: float = 0.3
     unbuild_probes: int = 6

@@ -760,7 +760,7 @@ class Episode(PickPlaceMixin, TwoArmMixin, RecoveryMixin):
                     # ccuboid): slid out, it is looked at again.
                     yield from self._push(i, oid, goal, task.supports)
                 return
-            if self._may_push(oid):
+            if self._may_push(oid) and self._waited_in_vain(oid):
                 pushed = yield from self._push(i, oid, goal, task.supports)
                 if pushed:
                     return

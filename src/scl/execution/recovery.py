@@ -131,7 +131,8 @@ class RecoveryMixin:
         self, i: int, oid: int, goal: Pose, supports: tuple[int, ...]
     ) -> Generator[None, None, bool]:
         """Closed loop, no route for ``oid`` where it lies on the table: push it along
-        :meth:`_choose_push`'s line (towards arm ``i``'s base where one is clear), then look.
+        :meth:`_choose_push`'s line (towards arm ``i``'s base where one is clear), then look
+        for it where the push was to leave it.
         Whether it was pushed."""
         chosen = self._choose_push(i, oid, goal, supports)
         if isinstance(chosen, str):
@@ -163,6 +164,11 @@ class RecoveryMixin:
             ActionRecord(i, oid, "push", reason == "pushed", reason, start, self._now_s())
         )
         yield from self._wait_rest(i, None)
+        if reason == "pushed" and self.observer is not None:
+            # The motion model: a pushed block is looked for where the push was to leave it
+            # (beyond the cameras' regions of interest, where it stays believed).
+            self.observer.expect(oid, chosen.expected_pose)
+            self.belief[oid] = chosen.expected_pose
         self.belief.update(self._look().poses)
         base_xy = arm.base_pose.position_array[:2]
         now_m = float(np.linalg.norm(self.belief[oid].position_array[:2] - base_xy))
@@ -173,10 +179,15 @@ class RecoveryMixin:
         return True
 
     def _may_unbuild(self, oid: int) -> bool:
-        """Closed loop: once waiting has not helped (deferred before), or at once when nothing
-        else is left to do (a deferral would end the episode)."""
+        """Closed loop: once waiting has not helped (:meth:`_waited_in_vain`)."""
         if not self.cfg.closed_loop or self.unbuilds[oid] >= self.cfg.max_unbuilds_per_object:
             return False
+        return self._waited_in_vain(oid)
+
+    def _waited_in_vain(self, oid: int) -> bool:
+        """Whether ``oid`` was deferred before for want of a route, or nothing else is left to
+        do (a deferral would end the episode): the other work placed since may have made its
+        route, and a push or an unbuild is the riskier way."""
         others = any(st in ("todo", "active") for o, st in self.status.items() if o != oid)
         return self.no_routes.get(oid, 0) >= 1 or not (others or self.pending_clear)
 
