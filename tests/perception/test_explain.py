@@ -216,6 +216,28 @@ def test_a_cuboid_and_a_ccuboid_read_as_each_other_are_swapped_back_by_their_col
     assert [d.class_index for d in kept.objects] == [CCUBOID, CUBOID]
 
 
+def _one_on_the_other(
+    lower: tuple[str, str], upper: tuple[str, str], upper_base_m: float, upper_yaw: float
+) -> tuple[SceneSpec, SceneSpec]:
+    """A target of two blocks (class, resting orientation), the upper one's base at
+    ``upper_base_m`` over the lower one's centre, and an initial scene with the two apart."""
+    target = SceneSpec(
+        (
+            ObjectSpec(0, lower[0], _rested(*lower, (0.0, 0.0), 0.3)),
+            ObjectSpec(1, upper[0], _rested(*upper, (0.0, 0.0), upper_yaw, z_base=upper_base_m)),
+        ),
+        ((1, 0),),
+    )
+    initial = SceneSpec(
+        (
+            ObjectSpec(0, lower[0], _rested(*lower, (0.0, 0.08), 1.0)),
+            ObjectSpec(1, upper[0], _rested(*upper, (0.0, -0.08), 0.5)),
+        ),
+        (),
+    )
+    return target, initial
+
+
 def _a_cuboid_and_a_cube_apart() -> SceneSpec:
     """The initial scene of the two column tests: a lying cuboid (id 0) and a cube (id 1)."""
     return SceneSpec(
@@ -238,12 +260,21 @@ def test_a_column_cut_at_the_wrong_height_is_read_again_block_by_block_from_the_
         ),
         ((1, 0),),
     )
-    seen_target, t_cloud, inventory = _seen_in_colour(target, _a_cuboid_and_a_cube_apart())
+    CUBE, CUBOID = 0, 7
+    _read_right_only_by_colour(target, _a_cuboid_and_a_cube_apart(), 0.045, CUBE, CUBOID)
+
+
+def _read_right_only_by_colour(
+    target: SceneSpec, initial: SceneSpec, cut_m: float, low_class: int, high_class: int
+) -> None:
+    """``target``'s column detected cut at the height ``cut_m``, the upper part as
+    ``high_class`` and the lower as ``low_class``: explained against ``initial``'s inventory it
+    is read right with the colours, and not without them."""
+    seen_target, t_cloud, inventory = _seen_in_colour(target, initial)
     z = t_cloud.points_world[:, 2]
     block = t_cloud.object_ids >= 0
-    high, low = np.flatnonzero(block & (z > 0.045)), np.flatnonzero(block & (z <= 0.045))
-    CUBE, CUBOID = 0, 7
-    cut = _perceived(seen_target, [(high, CUBOID), (low, CUBE)])
+    high, low = np.flatnonzero(block & (z > cut_m)), np.flatnonzero(block & (z <= cut_m))
+    cut = _perceived(seen_target, [(high, high_class), (low, low_class)])
     out = explain_inventory(cut, inventory, NO_MODELS)
     assert _near_truth(out, target), [(d.class_index, d.pose.position) for d in out.objects]
     colourless = ExplainConfig(use_colours=False)
@@ -256,31 +287,9 @@ def test_a_column_read_with_its_two_blocks_swapped_is_read_again_by_the_colours_
     over it. Both readings explain the column's surface alike and match the inventory's
     counts; only the colours say which block is which, so the reading by colour is taken for
     the points it gives to blocks of their colours' classes."""
-    target = SceneSpec(
-        (
-            ObjectSpec(0, "cube", _rested("cube", "upright", (0.0, 0.0), 0.3)),
-            ObjectSpec(1, "scuboid", _rested("scuboid", "flat", (0.0, 0.0), 0.4, z_base=0.03)),
-        ),
-        ((1, 0),),
-    )
-    initial = SceneSpec(
-        (
-            ObjectSpec(0, "cube", _rested("cube", "upright", (0.0, 0.08), 1.0)),
-            ObjectSpec(1, "scuboid", _rested("scuboid", "flat", (0.0, -0.08), 0.5)),
-        ),
-        (),
-    )
-    seen_target, t_cloud, inventory = _seen_in_colour(target, initial)
-    z = t_cloud.points_world[:, 2]
-    block = t_cloud.object_ids >= 0
-    high, low = np.flatnonzero(block & (z > 0.015)), np.flatnonzero(block & (z <= 0.015))
+    target, initial = _one_on_the_other(("cube", "upright"), ("scuboid", "flat"), 0.03, 0.4)
     CUBE, SCUBOID = 0, 3
-    swapped = _perceived(seen_target, [(low, SCUBOID), (high, CUBE)])
-    out = explain_inventory(swapped, inventory, NO_MODELS)
-    assert _near_truth(out, target), [(d.class_index, d.pose.position) for d in out.objects]
-    colourless = ExplainConfig(use_colours=False)
-    kept = explain_inventory(swapped, inventory, NO_MODELS, explain=colourless)
-    assert not _near_truth(kept, target)
+    _read_right_only_by_colour(target, initial, 0.015, SCUBOID, CUBE)
 
 
 def test_a_cube_read_as_a_cuboid_reaching_into_its_support_is_read_again_by_its_colour():
@@ -352,20 +361,7 @@ def test_a_lying_block_split_by_the_block_across_its_middle_is_read_again_by_its
     """A flat tcuboid with a cuboid lying across its middle, detected as two "cubes" (its two
     ends, which the cameras see apart) and the cuboid: the reading by colour fits the tcuboid
     from both ends."""
-    target = SceneSpec(
-        (
-            ObjectSpec(0, "tcuboid", _rested("tcuboid", "flat", (0.0, 0.0), 0.3)),
-            ObjectSpec(1, "cuboid", _rested("cuboid", "lying", (0.0, 0.0), 0.3, z_base=0.015)),
-        ),
-        ((1, 0),),
-    )
-    initial = SceneSpec(
-        (
-            ObjectSpec(0, "tcuboid", _rested("tcuboid", "flat", (0.0, 0.08), 1.0)),
-            ObjectSpec(1, "cuboid", _rested("cuboid", "lying", (0.0, -0.08), 0.5)),
-        ),
-        (),
-    )
+    target, initial = _one_on_the_other(("tcuboid", "flat"), ("cuboid", "lying"), 0.015, 0.3)
     seen_target, t_cloud, inventory = _seen_in_colour(target, initial)
     ids = t_cloud.object_ids
     xy = t_cloud.points_world[:, :2] - t_cloud.points_world[ids == 0, :2].mean(axis=0)
