@@ -215,6 +215,17 @@ MAX_LINE_JUMP_RAD = 1.2
 joint; more is another IK branch (the line would swing the arm through a singularity)."""
 
 
+SAME_BRANCH_RAD = 0.5
+"""A configuration solved again for a corrected pose is on the planned IK branch when no joint
+moved farther than this (an in-hand correction of millimetres moves the joints by hundredths of
+a radian; another branch differs by more than a radian)."""
+
+
+def other_branch(q_rad: FloatArray, q_planned_rad: FloatArray) -> bool:
+    """Whether ``q_rad`` left the IK branch of ``q_planned_rad`` (:data:`SAME_BRANCH_RAD`)."""
+    return float(np.max(np.abs(np.asarray(q_rad) - np.asarray(q_planned_rad)))) > SAME_BRANCH_RAD
+
+
 JOINT_LIMIT_MARGIN_RAD = 0.3
 """A planned configuration keeps its joints this far inside their limits where a whole turn
 of the joint allows it (the same arm, the joint turned by 2π): the straight lines of a leg,

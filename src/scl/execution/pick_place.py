@@ -22,6 +22,7 @@ from scl.execution.legs import (
     LegPlan,
     check_trajectory,
     lift_waypoints,
+    other_branch,
     retreat_pose,
     upright,
 )
@@ -35,16 +36,6 @@ from scl.execution.motion import (
 from scl.execution.planning_scene import Held
 from scl.execution.tasks import GAVE_WAY, HANDED_OVER, LegOutcome, at_height, translated
 from scl.execution.two_arms import TRANSPORT_FUTURE_EVERY_STEPS
-
-SAME_BRANCH_RAD = 0.5
-"""A configuration solved again for a corrected pose is on the planned IK branch when no joint
-moved farther than this (an in-hand correction of millimetres moves the joints by hundredths of
-a radian; another branch differs by more than a radian)."""
-
-
-def other_branch(q_rad: np.ndarray, q_planned_rad: np.ndarray) -> bool:
-    """Whether ``q_rad`` left the IK branch of ``q_planned_rad`` (:data:`SAME_BRANCH_RAD`)."""
-    return float(np.max(np.abs(np.asarray(q_rad) - np.asarray(q_planned_rad)))) > SAME_BRANCH_RAD
 
 
 class PickPlaceMixin:

@@ -343,27 +343,26 @@ class _Search:
         if after < before - ecfg.colour_count_slack * len(everything):
             return None
         point_class = np.where(owned, np.asarray(inventory_classes)[nearest], -1)
-        gain = self._agreeing(reading, everything, point_class) - self._agreeing(
+        gain = self._explained_all(reading, everything, point_class) - self._explained_all(
             hyps, everything, point_class
         )
         return reading if gain >= ecfg.colour_gain * len(everything) else None
 
-    def _agreeing(
-        self, hyps: list[Hypothesis], indices: NDArray[np.intp], point_class: NDArray[np.intp]
+    def _explained_all(
+        self,
+        hyps: list[Hypothesis],
+        indices: NDArray[np.intp],
+        point_class: NDArray[np.intp] | None = None,
     ) -> int:
-        """How many of ``indices`` a hypothesis of their colour's class explains
-        (``point_class``: per cloud point, the class of the inventory block of its colour,
-        -1 for none)."""
+        """How many of ``indices`` some hypothesis's mesh explains; with ``point_class`` (per
+        cloud point, the class of the inventory block of its colour, -1 for none), only a
+        hypothesis of that class counts."""
         hit = np.zeros(len(indices), dtype=bool)
         for h in hyps:
-            hit |= (point_class[indices] == h.class_index) & self._explains(h, indices)
-        return int(np.count_nonzero(hit))
-
-    def _explained_all(self, hyps: list[Hypothesis], indices: NDArray[np.intp]) -> int:
-        """How many of ``indices`` some hypothesis's mesh explains."""
-        hit = np.zeros(len(indices), dtype=bool)
-        for h in hyps:
-            hit |= self._explains(h, indices)
+            explains = self._explains(h, indices)
+            if point_class is not None:
+                explains &= point_class[indices] == h.class_index
+            hit |= explains
         return int(np.count_nonzero(hit))
 
     # -- the three kinds of change ------------------------------------------------------------

@@ -617,23 +617,33 @@ def refine_pose(
     points_world = np.asarray(points_world, dtype=np.float64)
     if len(points_world) < 3:
         raise ValueError("refine_pose needs at least 3 points")
-    rng = np.random.default_rng(cfg.seed)
-    idx = np.arange(len(points_world))
-    if len(idx) > cfg.refine_points:
-        idx = np.sort(rng.choice(len(idx), size=cfg.refine_points, replace=False))
+    points, dirs = _refine_subsample(points_world, view_dirs_world, cfg)
     T = np.asarray(T_world_object, dtype=np.float64)
     batch = _Batch(T[None, :3, :3].copy(), T[None, :3, 3].copy())
     return _refine_and_score(
         model_surface(class_index),
         batch,
-        points_world[idx],
-        np.asarray(view_dirs_world, dtype=np.float64)[idx],
+        points,
+        dirs,
         views,
         cfg,
         iterations,
         cfg.gate_end_m * 2.0,
         hypotheses=1,
     )
+
+
+def _refine_subsample(
+    points_world: NDArray[np.float64], view_dirs_world: NDArray[np.float64], cfg: PoseConfig
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """At most ``cfg.refine_points`` of the points and their view directions (seeded by
+    ``cfg.seed``, in their order): what a local refinement fits to."""
+    rng = np.random.default_rng(cfg.seed)
+    idx = np.arange(len(points_world))
+    if len(idx) > cfg.refine_points:
+        idx = np.sort(rng.choice(len(idx), size=cfg.refine_points, replace=False))
+    points = np.asarray(points_world, dtype=np.float64)[idx]
+    return points, np.asarray(view_dirs_world, dtype=np.float64)[idx]
 
 
 def nudge_from_free_space(
@@ -656,12 +666,7 @@ def nudge_from_free_space(
     not. Each round tries every axis, both ways, every step, around the best so far."""
     cfg = config or PoseConfig()
     surface = model_surface(class_index)
-    rng = np.random.default_rng(cfg.seed)
-    idx = np.arange(len(points_world))
-    if len(idx) > cfg.refine_points:
-        idx = np.sort(rng.choice(len(idx), size=cfg.refine_points, replace=False))
-    points = np.asarray(points_world, dtype=np.float64)[idx]
-    dirs = np.asarray(view_dirs_world, dtype=np.float64)[idx]
+    points, dirs = _refine_subsample(points_world, view_dirs_world, cfg)
     R = np.asarray(T_world_object, dtype=np.float64)[:3, :3]
     t = np.asarray(T_world_object, dtype=np.float64)[:3, 3]
     shifts = np.array([[0.0, 0.0, 0.0]] + [
